@@ -1,0 +1,84 @@
+"""Numerical health of covariances: symmetry, positive semi-definiteness, reporting.
+
+Loss of positive semi-definiteness is *reported* (a logged warning and flags in the result),
+never turned into an abort: a VIO pipeline must be able to decide what to do.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["symmetrize", "CovarianceHealth", "check_covariance"]
+
+logger = logging.getLogger("eskf")
+
+
+def symmetrize(P) -> np.ndarray:
+    """``(P + Pᵀ) / 2`` (a new array)."""
+    P = np.asarray(P, dtype=float)
+    return 0.5 * (P + P.T)
+
+
+@dataclass(frozen=True, slots=True)
+class CovarianceHealth:
+    """Result of :func:`check_covariance`.
+
+    Attributes
+    ----------
+    psd : bool
+        True when the smallest eigenvalue is ``>= -tol * max(1, largest |eigenvalue|)``.
+    min_eigenvalue : float
+        Smallest eigenvalue of the checked block.
+    asymmetry : float
+        ``max |P - Pᵀ|`` before symmetrisation.
+    negative_diagonal : tuple of int
+        Indices with a negative variance.
+    """
+
+    psd: bool
+    min_eigenvalue: float
+    asymmetry: float
+    negative_diagonal: tuple[int, ...]
+
+    @property
+    def ok(self) -> bool:
+        return self.psd and not self.negative_diagonal
+
+
+def check_covariance(P, tol: float = 1e-9, where: str = "", log: bool = True) -> CovarianceHealth:
+    """Check a covariance for symmetry and positive semi-definiteness; log a warning if it fails.
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+    tol : float
+        Relative tolerance on the smallest eigenvalue.
+    where : str
+        Context for the message (e.g. ``"after propagation to t=12.3 s"``).
+    log : bool
+        Emit a ``logging`` warning on the ``"eskf"`` logger when the check fails.
+    """
+    P = np.asarray(P, dtype=float)
+    asym = float(np.max(np.abs(P - P.T))) if P.size else 0.0
+    if not np.all(np.isfinite(P)):
+        health = CovarianceHealth(False, float("nan"), asym, tuple(range(P.shape[0])))
+        if log:
+            logger.warning("covariance %s contains NaN or Inf", where)
+        return health
+    eig = np.linalg.eigvalsh(0.5 * (P + P.T))
+    scale = max(1.0, float(np.max(np.abs(eig)))) if eig.size else 1.0
+    min_eig = float(eig[0]) if eig.size else 0.0
+    neg = tuple(int(i) for i in np.flatnonzero(np.diag(P) < 0.0))
+    health = CovarianceHealth(min_eig >= -tol * scale, min_eig, asym, neg)
+    if log and not health.ok:
+        logger.warning(
+            "covariance lost positive semi-definiteness %s: smallest eigenvalue %.3e, "
+            "negative variances at %s",
+            where,
+            min_eig,
+            list(neg),
+        )
+    return health

@@ -1,0 +1,479 @@
+r"""The propagator: nominal state and (augmented) covariance over a batch of IMU samples.
+
+One call :meth:`Propagator.propagate` takes a filter state (nominal + P) at time ``state.t`` and
+IMU samples ``t (N,)``, ``omega_m (N, 3)``, ``accel_m (N, 3)`` and propagates to ``t_end``:
+
+1. time stamps are checked: a sample earlier than its predecessor raises
+   :class:`~eskf.errors.TimestampError` naming the sample; a sample with the *same* stamp as its
+   predecessor is skipped and counted (``n_duplicates``); intervals longer than ``gap_threshold``
+   are logged as warnings (or raise with ``gap_policy="error"``);
+2. the IMU is interpolated at ``state.t`` and ``t_end`` (both ends of the interval) with the
+   propagator's ``sample_model`` (cubic through the neighbouring samples by default, or linear),
+   and the nodes are ``[state.t, samples strictly inside, t_end]``;
+3. per interval the nominal state is integrated (:mod:`eskf.integrators`), F and G are averaged over
+   the interval ends (second-order Magnus: ``F̄ = (F(x_k, u_k) + F(x_{k+1}, u_{k+1}))/2``) and
+   discretised (:func:`eskf.discretize.discretize`), and the IMU block
+   ``P_II ← Φ P_II Φᵀ + Qd`` is updated and symmetrised;
+4. with K clones in P (dimension 15 + 6K), Φ is accumulated over the whole call and applied once to
+   the IMU–clone cross-covariance, ``P_IC ← Φ_acc P_IC``; the clone–clone block is never touched.
+
+``Φ_acc`` and ``Qd_acc = P_II(t_end) − Φ_acc P_II(t0) Φ_accᵀ`` are returned for users who keep their
+own covariance bookkeeping.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .discretize import PHI_METHODS, QD_METHODS, discretize
+from .errors import CoverageError, TimestampError
+from .health import CovarianceHealth, check_covariance
+from .integrators import INTEGRATORS, integrate_step
+from .noise import ImuNoise
+from .state import IMU_DIM, NominalState, n_clones
+
+__all__ = [
+    "Propagator",
+    "PropagationResult",
+    "PropagationHistory",
+    "PreparedSamples",
+    "prepare_samples",
+    "interpolate_samples",
+]
+
+logger = logging.getLogger("eskf")
+
+SAMPLE_MODELS = ("cubic", "linear", "hold")
+GAP_POLICIES = ("warn", "error", "ignore")
+
+
+@dataclass(frozen=True, slots=True)
+class PropagationHistory:
+    """Per-node states and covariance of one propagation (nodes include both ends).
+
+    Attributes
+    ----------
+    t : ndarray (M,)
+        Node times [s].
+    q : ndarray (M, 4)
+        JPL ``q_IG``.
+    bg, v, ba, p : ndarray (M, 3)
+    P_diag : ndarray (M, 15)
+        Diagonal of the IMU covariance block.
+    P : ndarray (M, 15, 15) or None
+        Full IMU covariance block (only with ``return_history="full"``).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    bg: np.ndarray
+    v: np.ndarray
+    ba: np.ndarray
+    p: np.ndarray
+    P_diag: np.ndarray
+    P: np.ndarray | None = None
+
+    def state(self, i: int) -> NominalState:
+        """The nominal state at node ``i``."""
+        return NominalState(q=self.q[i], bg=self.bg[i], v=self.v[i], ba=self.ba[i], p=self.p[i], t=self.t[i])
+
+
+@dataclass(frozen=True, slots=True)
+class PropagationResult:
+    """What :meth:`Propagator.propagate` returns.
+
+    Attributes
+    ----------
+    state : NominalState
+        Nominal state at ``t_end``.
+    P : ndarray (n, n)
+        Covariance at ``t_end`` (same dimension as the input, 15 + 6K).
+    Phi : ndarray (15, 15)
+        IMU error transition over the whole call, ``Φ(t_end, t0)``.
+    Qd : ndarray (15, 15)
+        Accumulated discrete noise over the call.
+    n_samples_used : int
+        IMU samples strictly inside ``(t0, t_end)`` plus the two interpolated end nodes' sources.
+    n_steps : int
+        Integration intervals.
+    n_duplicates : int
+        Samples skipped because their time stamp equals the previous one.
+    n_gaps : int
+        Intervals longer than ``gap_threshold``.
+    max_dt : float
+        Longest interval [s].
+    health : CovarianceHealth
+        Symmetry/PSD check of the final IMU block.
+    history : PropagationHistory or None
+    """
+
+    state: NominalState
+    P: np.ndarray
+    Phi: np.ndarray
+    Qd: np.ndarray
+    n_samples_used: int
+    n_steps: int
+    n_duplicates: int
+    n_gaps: int
+    max_dt: float
+    health: CovarianceHealth | None
+    history: PropagationHistory | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PreparedSamples:
+    """Validated IMU samples: strictly increasing time, duplicates removed."""
+
+    t: np.ndarray
+    omega_m: np.ndarray
+    accel_m: np.ndarray
+    n_duplicates: int
+    index: np.ndarray  # index of each kept sample in the caller's arrays
+
+
+def interpolate_samples(t, u, tq, model: str = "cubic") -> np.ndarray:
+    """Interpolate point samples ``u`` (N, m) at times ``t`` (N,) to query times ``tq`` (Q,).
+
+    ``"linear"``: between the two neighbouring samples. ``"cubic"``: the Lagrange cubic through the
+    four samples ``j-1 … j+2`` around the query's interval ``[t_j, t_{j+1}]`` (shifted inward at
+    the ends of the batch; linear when fewer than four samples exist). Queries outside
+    ``[t[0], t[-1]]`` take the end sample (hold).
+    """
+    t = np.asarray(t, dtype=float)
+    u = np.asarray(u, dtype=float)
+    tq = np.asarray(tq, dtype=float)
+    n = t.shape[0]
+    if n == 1:
+        return np.repeat(u, tq.shape[0], axis=0)
+    tqc = np.clip(tq, t[0], t[-1])
+    if model == "linear" or n < 4:
+        j = np.clip(np.searchsorted(t, tqc, side="right") - 1, 0, n - 2)
+        w = ((tqc - t[j]) / (t[j + 1] - t[j]))[:, None]
+        return (1.0 - w) * u[j] + w * u[j + 1]
+    if model != "cubic":
+        raise ValueError(f"unknown sample model {model!r}")
+    j = np.clip(np.searchsorted(t, tqc, side="right") - 1, 0, n - 2)
+    s = np.clip(j - 1, 0, n - 4)
+    out = np.zeros((tq.shape[0], u.shape[1]))
+    nodes = [s + i for i in range(4)]
+    for i in range(4):
+        li = np.ones_like(tqc)
+        for m in range(4):
+            if m != i:
+                li = li * (tqc - t[nodes[m]]) / (t[nodes[i]] - t[nodes[m]])
+        out += li[:, None] * u[nodes[i]]
+    return out
+
+
+def prepare_samples(t, omega_m, accel_m) -> PreparedSamples:
+    """Validate IMU arrays: shapes, finite values, increasing time; drop and count duplicates.
+
+    Raises
+    ------
+    TimestampError
+        A time stamp earlier than its predecessor (naming the 0-based sample index), or a
+        non-finite value.
+    ValueError
+        Wrong shapes.
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+    w = np.asarray(omega_m, dtype=float)
+    a = np.asarray(accel_m, dtype=float)
+    n = t.shape[0]
+    if w.shape != (n, 3) or a.shape != (n, 3):
+        raise ValueError(
+            f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
+        )
+    if n == 0:
+        raise CoverageError("no IMU samples given")
+    bad = ~(np.isfinite(t) & np.all(np.isfinite(w), axis=1) & np.all(np.isfinite(a), axis=1))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise TimestampError(f"sample {i} (t={t[i]!r}): non-finite time, rate or specific force", index=i)
+    dt = np.diff(t)
+    back = np.flatnonzero(dt < 0.0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise TimestampError(
+            f"sample {i}: time stamp {t[i]!r} s is earlier than sample {i - 1} at {t[i - 1]!r} s "
+            f"(dt = {dt[i - 1]:.6g} s); IMU time stamps must increase",
+            index=i,
+        )
+    keep = np.ones(n, dtype=bool)
+    keep[1:] = dt > 0.0
+    n_dup = int(n - keep.sum())
+    if n_dup:
+        idx = np.flatnonzero(keep)
+        return PreparedSamples(t[keep], w[keep], a[keep], n_dup, idx)
+    return PreparedSamples(t, w, a, 0, np.arange(n))
+
+
+class Propagator:
+    """IMU propagation of the nominal state and error covariance.
+
+    Parameters
+    ----------
+    frame : eskf.frames.FrameModel
+        :class:`~eskf.frames.LocalFrame`, :class:`~eskf.frames.EcefFrame` or
+        :class:`~eskf.frames.InertialFrame`.
+    noise : ImuNoise
+        Continuous noise densities (Kalibr units).
+    integrator : str, default "rk4"
+        Nominal integrator, one of :data:`eskf.integrators.INTEGRATORS`.
+    discretization : str, default "van_loan"
+        ``Qd`` method, one of :data:`eskf.discretize.QD_METHODS`.
+    phi : str, default "expm"
+        ``Φ`` method: ``"expm"`` or ``"taylorN"``.
+    sample_model : {"cubic", "linear", "hold"}, default "cubic"
+        Inputs between samples (see :mod:`eskf.integrators`): a cubic through the four
+        neighbouring point samples, linear between two samples, or a zero-order hold.
+    gap_threshold : float or None
+        Intervals longer than this [s] are gaps (``None``: never).
+    gap_policy : {"warn", "error", "ignore"}
+        ``"warn"`` logs a warning on the ``"eskf"`` logger, ``"error"`` raises
+        :class:`~eskf.errors.TimestampError`.
+    extrapolation_limit : float, default 0.0
+        How far [s] ``state.t`` may lie before the first sample or ``t_end`` after the last; the
+        end sample is held over that span. Beyond it :class:`~eskf.errors.CoverageError` is raised.
+    psd_tolerance : float, default 1e-9
+        Relative tolerance of the final PSD check.
+    """
+
+    def __init__(
+        self,
+        frame,
+        noise: ImuNoise,
+        integrator: str = "rk4",
+        discretization: str = "van_loan",
+        phi: str = "expm",
+        sample_model: str = "cubic",
+        gap_threshold: float | None = None,
+        gap_policy: str = "warn",
+        extrapolation_limit: float = 0.0,
+        psd_tolerance: float = 1e-9,
+    ):
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}")
+        if discretization not in QD_METHODS:
+            raise ValueError(f"unknown discretization {discretization!r}; expected one of {QD_METHODS}")
+        if not (phi == "expm" or (phi.startswith("taylor") and phi[6:].isdigit() and int(phi[6:]) >= 1)):
+            raise ValueError(f"unknown phi {phi!r}; expected one of {PHI_METHODS}")
+        if sample_model not in SAMPLE_MODELS:
+            raise ValueError(f"unknown sample_model {sample_model!r}; expected one of {SAMPLE_MODELS}")
+        if gap_policy not in GAP_POLICIES:
+            raise ValueError(f"unknown gap_policy {gap_policy!r}; expected one of {GAP_POLICIES}")
+        if gap_threshold is not None and not gap_threshold > 0:
+            raise ValueError(f"gap_threshold must be > 0 s or None, got {gap_threshold!r}")
+        if not extrapolation_limit >= 0:
+            raise ValueError(f"extrapolation_limit must be >= 0 s, got {extrapolation_limit!r}")
+        self.frame = frame
+        self.noise = noise
+        self.integrator = integrator
+        self.discretization = discretization
+        self.phi = phi
+        self.sample_model = sample_model
+        self.gap_threshold = gap_threshold
+        self.gap_policy = gap_policy
+        self.extrapolation_limit = float(extrapolation_limit)
+        self.psd_tolerance = float(psd_tolerance)
+        self._Qc = noise.Qc
+
+    def __repr__(self) -> str:
+        return (
+            f"Propagator(frame={self.frame!r}, integrator={self.integrator!r}, "
+            f"discretization={self.discretization!r}, phi={self.phi!r}, sample_model={self.sample_model!r})"
+        )
+
+    # ------------------------------------------------------------------ nodes
+    def nodes(self, t0: float, t_end: float | None, samples: PreparedSamples):
+        """Integration nodes and inputs for ``[t0, t_end]``.
+
+        Returns
+        -------
+        tau : ndarray (M,)
+            Node times, ``tau[0] = t0``, ``tau[-1] = t_end``.
+        U0, Um, U1 : ndarray (M-1, 6)
+            Inputs ``[omega_m, accel_m]`` at the start, middle and end of each interval.
+        n_used : int
+            Samples strictly inside the interval.
+        """
+        t = samples.t
+        t_end = float(t[-1]) if t_end is None else float(t_end)
+        t0 = float(t0)
+        if t_end < t0:
+            raise CoverageError(f"t_end = {t_end!r} s is before the state time {t0!r} s")
+        lim = self.extrapolation_limit
+        if t0 < t[0] - lim or t_end > t[-1] + lim:
+            raise CoverageError(
+                f"IMU samples cover [{t[0]!r}, {t[-1]!r}] s but propagation needs [{t0!r}, {t_end!r}] s"
+                + (f" (extrapolation limit {lim} s)" if lim else "")
+            )
+        inside = (t > t0) & (t < t_end)
+        tau = np.concatenate([[t0], t[inside], [t_end]]) if t_end > t0 else np.array([t0])
+        u = np.concatenate([samples.omega_m, samples.accel_m], axis=1)
+        if self.sample_model == "hold":
+            idx = np.clip(np.searchsorted(t, tau[:-1], side="right") - 1, 0, t.shape[0] - 1)
+            return tau, u[idx], u[idx], u[idx], int(inside.sum())
+        tq = np.concatenate([tau, 0.5 * (tau[:-1] + tau[1:])])
+        uq = interpolate_samples(t, u, tq, self.sample_model)
+        m = tau.shape[0]
+        return tau, uq[: m - 1], uq[m:], uq[1:m], int(inside.sum())
+
+    def _check_gaps(self, tau):
+        dt = np.diff(tau)
+        max_dt = float(dt.max()) if dt.size else 0.0
+        if self.gap_threshold is None or self.gap_policy == "ignore" or not dt.size:
+            n_gaps = 0 if self.gap_threshold is None else int((dt > self.gap_threshold).sum())
+            return n_gaps, max_dt
+        gaps = np.flatnonzero(dt > self.gap_threshold)
+        if gaps.size:
+            i = int(gaps[np.argmax(dt[gaps])])
+            msg = (
+                f"{gaps.size} IMU gap(s) longer than {self.gap_threshold} s; the longest is "
+                f"{dt[i]:.6g} s from t={tau[i]!r} to t={tau[i + 1]!r} s"
+            )
+            if self.gap_policy == "error":
+                raise TimestampError(msg, index=None)
+            logger.warning(msg)
+        return int(gaps.size), max_dt
+
+    # ------------------------------------------------------------- propagation
+    def propagate(self, state: NominalState, P, t, omega_m, accel_m, t_end=None, return_history=False):
+        """Propagate nominal state and covariance from ``state.t`` to ``t_end``.
+
+        Parameters
+        ----------
+        state : NominalState
+            Filter state at ``state.t`` [s].
+        P : array_like, shape (15 + 6K, 15 + 6K)
+            Error covariance, IMU block first, then K clones ``[δθ_c, p̃_c]``.
+        t : array_like, shape (N,)
+            Sample time stamps [s], non-decreasing (duplicates are skipped and counted).
+        omega_m : array_like, shape (N, 3)
+            Measured angular rate [rad/s].
+        accel_m : array_like, shape (N, 3)
+            Measured specific force [m/s²].
+        t_end : float, optional
+            Target time [s]; default the last sample's stamp.
+        return_history : bool or {"diag", "full"}
+            Also return per-node states and the IMU covariance diagonal (or full block).
+
+        Returns
+        -------
+        PropagationResult
+        """
+        P = np.asarray(P, dtype=float)
+        K = n_clones(P.shape[0]) if P.shape == (P.shape[0], P.shape[0]) else None
+        if K is None:
+            raise ValueError(f"P must be square, got shape {P.shape}")
+        samples = prepare_samples(t, omega_m, accel_m)
+        tau, U0, Um, U1, n_used = self.nodes(state.t, t_end, samples)
+        n_gaps, max_dt = self._check_gaps(tau)
+        record = None if not return_history else ("full" if return_history == "full" else "diag")
+
+        P_ii0 = P[:IMU_DIM, :IMU_DIM]
+        q, v, p, P_ii, Phi_acc, hist = self._run(state, P_ii0, tau, U0, Um, U1, record)
+
+        new_state = NominalState(q=q, bg=state.bg, v=v, ba=state.ba, p=p, t=tau[-1])
+        P_out = P.copy()
+        P_out[:IMU_DIM, :IMU_DIM] = P_ii
+        if K:
+            cross = Phi_acc @ P[:IMU_DIM, IMU_DIM:]
+            P_out[:IMU_DIM, IMU_DIM:] = cross
+            P_out[IMU_DIM:, :IMU_DIM] = cross.T
+        Qd_acc = P_ii - Phi_acc @ P_ii0 @ Phi_acc.T
+        Qd_acc = 0.5 * (Qd_acc + Qd_acc.T)
+        health = check_covariance(P_ii, tol=self.psd_tolerance, where=f"after propagation to t={tau[-1]!r} s")
+        history = None
+        if hist is not None:
+            history = PropagationHistory(
+                t=tau,
+                q=hist["q"],
+                bg=np.broadcast_to(state.bg, (tau.shape[0], 3)).copy(),
+                v=hist["v"],
+                ba=np.broadcast_to(state.ba, (tau.shape[0], 3)).copy(),
+                p=hist["p"],
+                P_diag=hist["P_diag"],
+                P=hist.get("P"),
+            )
+        return PropagationResult(
+            state=new_state,
+            P=P_out,
+            Phi=Phi_acc,
+            Qd=Qd_acc,
+            n_samples_used=n_used,
+            n_steps=tau.shape[0] - 1,
+            n_duplicates=samples.n_duplicates,
+            n_gaps=n_gaps,
+            max_dt=max_dt,
+            health=health,
+            history=history,
+        )
+
+    def _run(self, state, P_ii, tau, U0, Um, U1, record):
+        """Reference loop (pure numpy): nominal integration, F/G, discretisation, P_II update."""
+        frame, method, Qc = self.frame, self.integrator, self._Qc
+        q = np.array(state.q, dtype=float)
+        v = np.array(state.v, dtype=float)
+        p = np.array(state.p, dtype=float)
+        bg, ba = state.bg, state.ba
+        P_ii = np.array(P_ii, dtype=float)
+        Phi_acc = np.eye(IMU_DIM)
+        M = tau.shape[0]
+        hist = None
+        if record is not None:
+            hist = {"q": np.empty((M, 4)), "v": np.empty((M, 3)), "p": np.empty((M, 3)), "P_diag": np.empty((M, IMU_DIM))}
+            if record == "full":
+                hist["P"] = np.empty((M, IMU_DIM, IMU_DIM))
+            self._record(hist, 0, q, v, p, P_ii)
+        hold = self.sample_model == "hold"
+        F1 = G1 = None
+        for k in range(M - 1):
+            dt = tau[k + 1] - tau[k]
+            u0, um, u1 = U0[k], Um[k], U1[k]
+            w0, a0, w1, a1 = u0[:3], u0[3:], u1[:3], u1[3:]
+            if F1 is None or hold:
+                F0, G0 = frame.jacobians_at(q, p, bg, ba, w0, a0)
+            else:
+                F0, G0 = F1, G1
+            q, v, p = integrate_step(frame, q, v, p, bg, ba, w0, a0, um[:3], um[3:], w1, a1, dt, method)
+            F1, G1 = frame.jacobians_at(q, p, bg, ba, w1, a1)
+            Phi, Qd = discretize(0.5 * (F0 + F1), 0.5 * (G0 + G1), Qc, dt, self.discretization, self.phi)
+            P_ii = Phi @ P_ii @ Phi.T + Qd
+            P_ii = 0.5 * (P_ii + P_ii.T)
+            Phi_acc = Phi @ Phi_acc
+            if hist is not None:
+                self._record(hist, k + 1, q, v, p, P_ii)
+        return q, v, p, P_ii, Phi_acc, hist
+
+    @staticmethod
+    def _record(hist, i, q, v, p, P_ii):
+        hist["q"][i] = q
+        hist["v"][i] = v
+        hist["p"][i] = p
+        hist["P_diag"][i] = np.diag(P_ii)
+        if "P" in hist:
+            hist["P"][i] = P_ii
+
+    # ---------------------------------------------------------- pose prediction
+    def predict_pose(self, state: NominalState, t, omega_m, accel_m, t_target: float) -> NominalState:
+        """Covariance-free prediction of the nominal state at ``t_target`` (for high-rate output).
+
+        Same integrator and interpolation as :meth:`propagate`; the inputs are not modified and
+        nothing is stored, so a filter's state is unchanged.
+        """
+        samples = prepare_samples(t, omega_m, accel_m)
+        tau, U0, Um, U1, _ = self.nodes(state.t, t_target, samples)
+        q = np.array(state.q, dtype=float)
+        v = np.array(state.v, dtype=float)
+        p = np.array(state.p, dtype=float)
+        for k in range(tau.shape[0] - 1):
+            u0, um, u1 = U0[k], Um[k], U1[k]
+            q, v, p = integrate_step(
+                self.frame, q, v, p, state.bg, state.ba, u0[:3], u0[3:], um[:3], um[3:], u1[:3], u1[3:],
+                tau[k + 1] - tau[k], self.integrator,
+            )
+        return NominalState(q=q, bg=state.bg, v=v, ba=state.ba, p=p, t=tau[-1])
