@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._threads import single_threaded_blas
 from .discretize import PHI_METHODS, QD_METHODS, discretize
 from .errors import CoverageError, TimestampError
 from .health import CovarianceHealth, check_covariance
@@ -375,7 +376,8 @@ class Propagator:
         record = None if not return_history else ("full" if return_history == "full" else "diag")
 
         P_ii0 = P[:IMU_DIM, :IMU_DIM]
-        q, v, p, P_ii, Phi_acc, hist = self._run(state, P_ii0, tau, U0, Um, U1, record)
+        with single_threaded_blas():
+            q, v, p, P_ii, Phi_acc, hist = self._run(state, P_ii0, tau, U0, Um, U1, record)
 
         new_state = NominalState(q=q, bg=state.bg, v=v, ba=state.ba, p=p, t=tau[-1])
         P_out = P.copy()
