@@ -357,6 +357,15 @@ def integrate_nominal(spec, t, omega_m, accel_m, q0, v0, p0, bg=None, ba=None, s
     return q, v, p
 
 
+def integrate_signals(spec, t_end, w_fn, a_fn, q0, v0, p0, steps):
+    """Vectorised RK4 of the nominal ODE driven by exact continuous input functions of time."""
+    q, v, p = (np.array(a, dtype=float) for a in (q0, v0, p0))
+    h = t_end / steps
+    for k in range(steps):
+        q, v, p = rk4_step(spec, q, v, p, k * h, h, w_fn, a_fn)
+    return q, v, p
+
+
 def simulate_truth(spec, t, omega_m, accel_m, x0, sigmas, rng, substeps=5):
     r"""Monte Carlo truth of the continuous SDE given the (noisy) measurements.
 
