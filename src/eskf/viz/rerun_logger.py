@@ -1,0 +1,1123 @@
+r"""Rerun adapter: log ESKF estimates (and an optional ground truth) to a rerun recording.
+
+This is the only module of :mod:`eskf` that imports ``rerun``; it does so lazily, inside the
+functions that need it, so ``import eskf`` (and ``import eskf.viz.rerun_logger``) never loads it.
+
+Two entry points share one implementation:
+
+* :class:`RerunLogger` -- the live API a VIO pipeline calls as it runs
+  (``log_state`` / ``log_truth`` per sample; rows are buffered and sent in batches with
+  ``send_columns``, so per-sample cost stays in the microseconds).
+* :func:`log_trajectory` -- a whole trajectory in one call (what ``eskf`` CLI uses).
+
+What is logged
+--------------
+All data is on the timeline ``"imu_time"`` (a *duration* timeline) with the exact integer
+nanoseconds of the input (``t_ns``), never a float round trip.
+
+====================================  ==========================================================
+entity                                content
+====================================  ==========================================================
+``world``                             static view coordinates (default right-handed, z up)
+``world/estimate/imu``                :class:`rerun.Transform3D` per sample (full rate):
+                                      translation ``p_G`` [m], quaternion = the JPL ``q_IG``
+                                      numbers unchanged (= Hamilton body-to-world, xyzw),
+                                      static axes
+``world/estimate/path/NNNN``          the trajectory as a growing line strip, decimated, in
+                                      chunks of at most ``chunk_points`` points
+``world/estimate/position_cov``       3σ ellipsoid of ``P_pp = P[12:15, 12:15]`` (decimated):
+                                      half-sizes ``3 sqrt(eig)``, rotation = right-handed
+                                      eigenvector matrix (axis-aligned if only the diagonal
+                                      is known)
+``world/truth/imu``, ``.../path/NNNN``  the same for the ground truth, if any
+``plots/velocity/{value,plus_3sigma,minus_3sigma}``      ``v_G`` [m/s] and ``v ± 3σ``
+``plots/gyro_bias/...``               ``b_g`` [rad/s] and ``± 3σ``
+``plots/accel_bias/...``              ``b_a`` [m/s²] and ``± 3σ``
+``plots/attitude_sigma/{plus_3sigma,minus_3sigma}``      ``±3σ`` of δθ [deg]
+``plots/error/position/...``          truth ⊖ estimate, ``p - p̂`` [m], and ``±3σ``
+``plots/error/attitude/...``          δθ [deg] with ``q = exp_q(δθ) ⊗ q̂`` (JPL), and ``±3σ``
+``plots/error/velocity/...``          ``v - v̂`` [m/s] and ``±3σ`` (if the truth has ``v_G``)
+====================================  ==========================================================
+
+Scalar series are float64 (exact); rerun stores translations, quaternions and ellipsoid
+parameters as float32. Series with several components are one entity with one scalar per axis
+(``Scalars`` rows of length 3), named by a static :class:`rerun.SeriesLines`.
+
+Error-state order (``conventions.md`` §5): ``[δθ (0:3), b_g (3:6), v (6:9), b_a (9:12),
+p (12:15)]``; larger covariances (with clones after the IMU block) are cut to ``P[:15, :15]``.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    import rerun as rr_types
+
+__all__ = [
+    "TIMELINE",
+    "RerunLogger",
+    "log_trajectory",
+    "make_blueprint",
+    "covariance_ellipsoids",
+]
+
+#: Name of the timeline (a duration timeline with exact nanoseconds).
+TIMELINE = "imu_time"
+
+WORLD = "world"
+EST_POSE = "world/estimate/imu"
+EST_PATH = "world/estimate/path"
+EST_COV = "world/estimate/position_cov"
+TRUTH_POSE = "world/truth/imu"
+TRUTH_PATH = "world/truth/path"
+PLOT_VELOCITY = "plots/velocity"
+PLOT_GYRO_BIAS = "plots/gyro_bias"
+PLOT_ACCEL_BIAS = "plots/accel_bias"
+PLOT_ATTITUDE_SIGMA = "plots/attitude_sigma"
+PLOT_ERR_POSITION = "plots/error/position"
+PLOT_ERR_ATTITUDE = "plots/error/attitude"
+PLOT_ERR_VELOCITY = "plots/error/velocity"
+
+_THETA, _BG, _V, _BA, _P = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+_RAD2DEG = 180.0 / np.pi
+_AXES = ("x", "y", "z")
+_AXIS_RGB = np.array([[220, 50, 47], [40, 160, 60], [38, 110, 220]], dtype=np.uint8)
+_EST_RGB = (255, 140, 0)
+_TRUTH_RGB = (60, 200, 90)
+_COV_RGB = (255, 140, 0, 160)
+
+
+def _rr() -> Any:
+    """Import ``rerun`` on first use (kept out of ``import eskf``)."""
+    import rerun
+
+    return rerun
+
+
+# --------------------------------------------------------------------------------------------
+# pure numpy helpers (no rerun)
+# --------------------------------------------------------------------------------------------
+
+
+def covariance_ellipsoids(P_pp, n_sigma: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    r"""n-σ ellipsoids of 3×3 position covariances.
+
+    With the eigen-decomposition :math:`P = V \operatorname{diag}(\lambda) V^\top` (``V`` made
+    right-handed, ``det V = +1``, by flipping its last column if needed), the ellipsoid has
+    half-sizes :math:`h = n_\sigma \sqrt{\lambda}` along its local axes and orientation ``V``,
+    so that :math:`P = R \operatorname{diag}((h / n_\sigma)^2) R^\top` with ``R`` the
+    rotation of the returned quaternion. Slightly negative eigenvalues (round-off) are clipped
+    to 0; covariances with non-finite entries give NaN half-sizes and the identity rotation.
+
+    Parameters
+    ----------
+    P_pp : array_like, shape (3, 3) or (M, 3, 3)
+        Position covariances [m²]; symmetrised before the decomposition.
+    n_sigma : float, optional
+        Scale of the ellipsoid in standard deviations (default 3).
+
+    Returns
+    -------
+    half_sizes : ndarray, shape (3,) or (M, 3)
+        Semi-axes [m], in ascending eigenvalue order.
+    quat_xyzw : ndarray, shape (4,) or (M, 4)
+        Hamilton quaternion (x, y, z, w) of ``V``: rotates the ellipsoid's local (axis-aligned)
+        frame into the world frame, as :class:`rerun.Ellipsoids3D` expects.
+    """
+    from scipy.spatial.transform import Rotation
+
+    P = np.asarray(P_pp, dtype=float)
+    single = P.ndim == 2
+    if P.shape[-2:] != (3, 3) or P.ndim not in (2, 3):
+        raise ValueError(f"P_pp must have shape (3, 3) or (M, 3, 3), got {P.shape}")
+    P = P.reshape(-1, 3, 3)
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    m = P.shape[0]
+    finite = np.isfinite(P).all(axis=(1, 2))
+    w = np.full((m, 3), np.nan)
+    V = np.tile(np.eye(3), (m, 1, 1))
+    if finite.any():
+        w[finite], V[finite] = np.linalg.eigh(P[finite])
+    flip = np.linalg.det(V) < 0.0
+    V[flip, :, 2] *= -1.0
+    half = n_sigma * np.sqrt(np.clip(w, 0.0, None))
+    quat = Rotation.from_matrix(V).as_quat()
+    if single:
+        return half[0], quat[0]
+    return half, quat
+
+
+def _sigma(var: np.ndarray) -> np.ndarray:
+    """Standard deviations of variances; a negative variance (a broken filter) gives NaN."""
+    var = np.asarray(var, dtype=float)
+    return np.sqrt(np.where(var >= 0.0, var, np.nan))
+
+
+def _as_t_ns(t_ns, n: int | None = None) -> np.ndarray:
+    """Integer nanoseconds as an int64 array (floats are rejected: they would lose digits)."""
+    t = np.asarray(t_ns)
+    if t.dtype.kind not in "iu":
+        raise TypeError(f"t_ns must be integer nanoseconds, got dtype {t.dtype}")
+    t = t.astype(np.int64, copy=False).reshape(-1)
+    if n is not None and t.shape[0] != n:
+        raise ValueError(f"t_ns has {t.shape[0]} samples, expected {n}")
+    return t
+
+
+def _as_rows(x, n: int, k: int, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n, k):
+        raise ValueError(f"{name} must have shape ({n}, {k}), got {a.shape}")
+    return a
+
+
+def _split_covariance(P, P_diag, P_pp, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Return ``(diag (n, 15) or None, P_pp (n, 3, 3) or None)`` from the accepted inputs."""
+    diag = None
+    pp = None
+    for arg in (P, P_diag):
+        if arg is None:
+            continue
+        a = np.asarray(arg, dtype=float)
+        if a.ndim == 3 and a.shape[0] == n and a.shape[1] == a.shape[2] and a.shape[1] >= 15:
+            diag = np.einsum("nii->ni", a[:, :15, :15])
+            pp = a[:, _P, _P]
+        elif a.ndim == 2 and a.shape[0] == n and a.shape[1] >= 15:
+            diag = a[:, :15]
+        else:
+            raise ValueError(
+                f"covariance must have shape ({n}, 15, 15) (or larger, square) or ({n}, 15); "
+                f"got {a.shape}"
+            )
+    if P_pp is not None:
+        pp = np.asarray(P_pp, dtype=float)
+        if pp.shape != (n, 3, 3):
+            raise ValueError(f"P_pp must have shape ({n}, 3, 3), got {pp.shape}")
+    return diag, pp
+
+
+def _decimation_indices(n: int, max_points: int) -> np.ndarray:
+    """At most ``max_points`` evenly spaced indices into ``range(n)``, first and last kept."""
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    if max_points < 2:
+        raise ValueError(f"max_geometry_points must be >= 2, got {max_points}")
+    if n <= max_points:
+        return np.arange(n, dtype=np.int64)
+    return np.unique(np.linspace(0, n - 1, max_points).round().astype(np.int64))
+
+
+def _hamilton_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a ⊗ b`` of (M, 4) xyzw arrays (``R(a ⊗ b) = R(a) R(b)``)."""
+    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
+
+
+def _normalize(q: np.ndarray) -> np.ndarray:
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _attitude_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
+    r"""JPL left error δθ with ``q_true = exp_q(δθ) ⊗ q_est`` [rad], shape (M, 3).
+
+    In Hamilton terms (the JPL numbers read as body-to-world ``R``), this is the body-frame
+    perturbation ``R_true = R_est · exp(⌊δθ×⌋)`` (``conventions.md`` §4), so
+    ``δθ = Log(R_estᵀ R_true)``, computed from the Hamilton product ``q_est* ⊗ q_true``.
+    """
+    conj = _normalize(np.asarray(q_est, dtype=float)) * np.array([-1.0, -1.0, -1.0, 1.0])
+    d = _hamilton_multiply(conj, _normalize(np.asarray(q_true, dtype=float)))
+    d[d[:, 3] < 0] *= -1.0
+    vn = np.linalg.norm(d[:, :3], axis=1)
+    angle = 2.0 * np.arctan2(vn, d[:, 3])
+    small = vn < 1e-12
+    scale = np.where(small, 2.0, angle / np.where(small, 1.0, vn))
+    return d[:, :3] * scale[:, None]
+
+
+def _slerp(xp: np.ndarray, qp: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions ``qp`` (K, 4) given at sorted ``xp``."""
+    i = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, len(xp) - 2)
+    x0, x1 = xp[i], xp[i + 1]
+    u = ((x - x0) / (x1 - x0))[:, None]
+    q0 = _normalize(qp[i])
+    q1 = _normalize(qp[i + 1])
+    dot = np.sum(q0 * q1, axis=1)
+    q1 = np.where((dot < 0)[:, None], -q1, q1)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))[:, None]
+    sin_t = np.sin(theta)
+    lin = sin_t[:, 0] < 1e-9
+    w0 = np.where(
+        lin[:, None], 1.0 - u, np.sin((1.0 - u) * theta) / np.where(lin[:, None], 1.0, sin_t)
+    )
+    w1 = np.where(lin[:, None], u, np.sin(u * theta) / np.where(lin[:, None], 1.0, sin_t))
+    return _normalize(w0 * q0 + w1 * q1)
+
+
+def _interpolate_truth(
+    t_ns: np.ndarray, truth_t: np.ndarray, truth_q: np.ndarray, truth_p: np.ndarray, truth_v
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Truth at the estimate times (slerp / linear), for estimates inside the truth's span.
+
+    Duplicate truth stamps keep their first sample. Returns ``(mask (N,), q (M, 4), p (M, 3),
+    v (M, 3) or None)`` with ``M = mask.sum()``.
+    """
+    order = np.argsort(truth_t, kind="stable")
+    keep = np.concatenate([[True], np.diff(truth_t[order]) > 0])
+    idx = order[keep]
+    tt = truth_t[idx]
+    mask = (t_ns >= tt[0]) & (t_ns <= tt[-1])
+    # float seconds relative to the first truth stamp keep ns resolution over hours
+    x = (t_ns[mask] - tt[0]).astype(np.float64)
+    xp = (tt - tt[0]).astype(np.float64)
+    p = np.stack([np.interp(x, xp, truth_p[idx, i]) for i in range(3)], axis=1)
+    v = None
+    if truth_v is not None:
+        v = np.stack([np.interp(x, xp, truth_v[idx, i]) for i in range(3)], axis=1)
+    if len(tt) == 1:
+        q = np.repeat(truth_q[idx], x.shape[0], axis=0)
+    else:
+        q = _slerp(xp, truth_q[idx], x)
+    return mask, q, p, v
+
+
+def _error_rows(
+    t_ns: np.ndarray,
+    q_est: np.ndarray,
+    p_est: np.ndarray,
+    v_est: np.ndarray,
+    q_true: np.ndarray,
+    p_true: np.ndarray,
+    v_true: np.ndarray | None,
+) -> dict[str, np.ndarray]:
+    out = {
+        "t_ns": t_ns,
+        "p": p_true - p_est,
+        "theta": _attitude_error(q_est, q_true),
+    }
+    if v_true is not None:
+        out["v"] = v_true - v_est
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# blueprint
+# --------------------------------------------------------------------------------------------
+
+
+def make_blueprint(with_truth: bool = False, with_velocity_error: bool = False) -> Any:
+    """Default viewer layout: the 3D view on the left, time-series plots on the right.
+
+    Parameters
+    ----------
+    with_truth : bool, optional
+        Add a tab with the errors against the ground truth (position, attitude).
+    with_velocity_error : bool, optional
+        Also show the velocity error (the truth carries ``v_G``).
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
+    import rerun.blueprint as rrb
+
+    def ts(origin: str, name: str) -> Any:
+        return rrb.TimeSeriesView(origin=origin, name=name)
+
+    state_plots = rrb.Vertical(
+        ts(PLOT_VELOCITY, "velocity v_G [m/s] ±3σ"),
+        ts(PLOT_ATTITUDE_SIGMA, "attitude ±3σ [deg]"),
+        ts(PLOT_GYRO_BIAS, "gyro bias b_g [rad/s] ±3σ"),
+        ts(PLOT_ACCEL_BIAS, "accel bias b_a [m/s²] ±3σ"),
+        name="state",
+    )
+    if with_truth:
+        err = [
+            ts(PLOT_ERR_POSITION, "position error p - p̂ [m] ±3σ"),
+            ts(PLOT_ERR_ATTITUDE, "attitude error δθ [deg] ±3σ"),
+        ]
+        if with_velocity_error:
+            err.append(ts(PLOT_ERR_VELOCITY, "velocity error v - v̂ [m/s] ±3σ"))
+        right: Any = rrb.Tabs(rrb.Vertical(*err, name="errors vs truth"), state_plots)
+    else:
+        right = state_plots
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin=WORLD, name="trajectory (world)"),
+            right,
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# line strips that grow with time, in chunks
+# --------------------------------------------------------------------------------------------
+
+
+class _StripBuilder:
+    """A polyline that grows with the timeline, logged as chunk entities ``base/NNNN``.
+
+    Each chunk holds at most ``chunk_points`` points and is re-logged (as the prefix up to
+    the newest point) at the time of each point it receives, so the viewer's latest-at query
+    shows the path up to the time cursor; the cost is ``O(n · chunk_points)``, not ``O(n²)``.
+    Consecutive chunks share their end points, so the line is continuous.
+    """
+
+    def __init__(self, base: str, rgb: tuple[int, int, int], chunk_points: int) -> None:
+        if chunk_points < 2:
+            raise ValueError(f"chunk_points must be >= 2, got {chunk_points}")
+        self.base = base
+        self.rgb = rgb
+        self.chunk_points = chunk_points
+        self.k = 0
+        self.cur = np.zeros((0, 3))
+
+    def add(self, rec: Any, t_ns: np.ndarray, pts: np.ndarray, radius: float) -> None:
+        rr = _rr()
+        i, m = 0, len(t_ns)
+        while i < m:
+            take = min(self.chunk_points - len(self.cur), m - i)
+            base_len = len(self.cur)
+            chunk = np.concatenate([self.cur, pts[i : i + take]], axis=0)
+            times = t_ns[i : i + take]
+            first = max(0, 2 - base_len - 1)  # a strip needs at least 2 points
+            strips = [chunk[: base_len + j + 1] for j in range(first, take)]
+            if strips:
+                n = len(strips)
+                rec.send_columns(
+                    f"{self.base}/{self.k:04d}",
+                    indexes=[_time_column(times[first:])],
+                    columns=rr.LineStrips3D.columns(
+                        strips=strips,
+                        colors=np.tile(np.array(self.rgb, dtype=np.uint8), (n, 1)),
+                        radii=np.full(n, radius, dtype=np.float32),
+                    ),
+                )
+            self.cur = chunk
+            if len(chunk) >= self.chunk_points:
+                self.k += 1
+                self.cur = chunk[-1:].copy()
+            i += take
+
+
+class _ArrowBatch:
+    """Minimal ``rerun.ComponentBatchLike`` around a ready pyarrow array (no copy)."""
+
+    def __init__(self, array: Any, descriptor: Any) -> None:
+        self._array = array
+        self._descriptor = descriptor
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+    def component_descriptor(self) -> Any:
+        return self._descriptor
+
+
+def _time_column(t_ns: np.ndarray) -> Any:
+    """``rr.TimeColumn`` on :data:`TIMELINE` with exact nanoseconds (timedelta64[ns])."""
+    return _rr().TimeColumn(
+        TIMELINE, duration=np.ascontiguousarray(t_ns, np.int64).view("timedelta64[ns]")
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# the logger
+# --------------------------------------------------------------------------------------------
+
+
+class RerunLogger:
+    """Log ESKF estimates and ground truth to rerun, live or in batches.
+
+    Per-sample calls (:meth:`log_state`, :meth:`log_truth`) are buffered and sent with
+    ``send_columns`` every ``flush_every`` samples or ``flush_period_s`` of IMU time, and on
+    :meth:`flush` / :meth:`close`. Whole trajectories go through :meth:`log_states` /
+    :meth:`log_truth_states` directly.
+
+    Parameters
+    ----------
+    recording_id : str, optional
+        Rerun recording id (also the default application id), default ``"eskf"``.
+    path : str or path-like, optional
+        Write an ``.rrd`` file there (the footer is written by :meth:`close`).
+    spawn : bool, optional
+        Start a rerun viewer and stream to it (with ``path`` too: both).
+    recording : rerun.RecordingStream, optional
+        Log into an existing stream instead (then ``path`` / ``spawn`` must be unset, and
+        :meth:`close` flushes it but does not disconnect it).
+    application_id : str, optional
+        Rerun application id (default: ``recording_id``).
+    blueprint : bool or rerun.blueprint.Blueprint, optional
+        Send the default layout of :func:`make_blueprint` with the recording (True, the
+        default), no layout (False), or the given one.
+    with_truth : bool, optional
+        Include the error plots in the layout (for live use; :func:`log_trajectory` decides
+        from its ``truth`` argument).
+    max_geometry_points : int, optional
+        Budget of decimated 3D samples (line-strip points, ellipsoids): in batches, at most
+        this many per call; live, the spacing ``geometry_period_s`` doubles every
+        ``max_geometry_points // 2`` samples, so an hour at the defaults gives ≈ 5–6 k.
+    geometry_period_s : float, optional
+        Initial IMU-time spacing of live 3D samples [s] (default 0.1).
+    chunk_points : int, optional
+        Points per line-strip chunk entity (default 256).
+    flush_every : int, optional
+        Flush the live buffers after this many samples (default 200).
+    flush_period_s : float, optional
+        ... or after this span of IMU time [s] (default 0.25).
+    axis_length : float, optional
+        Length of the pose axes [m] (default 0.3).
+    view_coordinates : str, optional
+        Name of a :class:`rerun.ViewCoordinates` constant for ``world`` (default
+        ``"RIGHT_HAND_Z_UP"``; ``"RIGHT_HAND_Z_DOWN"`` for NED).
+
+    Examples
+    --------
+    >>> with RerunLogger(path="run.rrd") as log:          # doctest: +SKIP
+    ...     for state, P in filter_outputs:
+    ...         log.log_state(state, P=P)                 # NominalState, t in seconds
+    """
+
+    def __init__(
+        self,
+        recording_id: str = "eskf",
+        path=None,
+        spawn: bool = False,
+        *,
+        recording: rr_types.RecordingStream | None = None,
+        application_id: str | None = None,
+        blueprint: Any = True,
+        with_truth: bool = False,
+        max_geometry_points: int = 2000,
+        geometry_period_s: float = 0.1,
+        chunk_points: int = 256,
+        flush_every: int = 200,
+        flush_period_s: float = 0.25,
+        axis_length: float = 0.3,
+        view_coordinates: str = "RIGHT_HAND_Z_UP",
+    ) -> None:
+        if max_geometry_points < 2:
+            raise ValueError(f"max_geometry_points must be >= 2, got {max_geometry_points}")
+        rr = _rr()
+        self.max_geometry_points = int(max_geometry_points)
+        self.chunk_points = int(chunk_points)
+        self.flush_every = int(flush_every)
+        self._flush_period_ns = int(round(flush_period_s * 1e9))
+        self._geom_period0_ns = int(round(geometry_period_s * 1e9))
+        self._closed = False
+        self._owns = recording is None
+        if blueprint is True:
+            bp = make_blueprint(with_truth=with_truth, with_velocity_error=with_truth)
+        elif blueprint is False or blueprint is None:
+            bp = None
+        else:
+            bp = blueprint
+        if recording is not None:
+            if path is not None or spawn:
+                raise ValueError("pass either `recording` or `path`/`spawn`, not both")
+            self.rec = recording
+            if bp is not None:
+                self.rec.send_blueprint(bp)
+        else:
+            if path is None and not spawn:
+                raise ValueError("nowhere to log: give `path`, `spawn=True` or `recording`")
+            self.rec = rr.RecordingStream(application_id or recording_id, recording_id=recording_id)
+            if path is not None and spawn:
+                self.rec.spawn(connect=False)
+                self.rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink(), default_blueprint=bp)
+            elif path is not None:
+                self.rec.save(str(path), default_blueprint=bp)
+            else:
+                self.rec.spawn(default_blueprint=bp)
+        self.rec.log(WORLD, getattr(rr.ViewCoordinates, view_coordinates), static=True)
+        self._axis_length = float(axis_length)
+        self.rec.log(EST_POSE, rr.TransformAxes3D(self._axis_length), static=True)
+        self._truth_axes_logged = False
+        self.rec.log(
+            EST_COV,
+            rr.Ellipsoids3D.from_fields(
+                colors=[_COV_RGB], fill_mode=rr.components.FillMode.MajorWireframe
+            ),
+            static=True,
+        )
+        self._strips = {
+            "est": _StripBuilder(EST_PATH, _EST_RGB, self.chunk_points),
+            "truth": _StripBuilder(TRUTH_PATH, _TRUTH_RGB, self.chunk_points),
+        }
+        self._styled: set[str] = set()
+        # live state
+        self._buf: dict[str, list] = {"est": [], "truth": [], "err": []}
+        self._buf_t0: int | None = None
+        self._geom = {
+            "est": {"last": None, "count": 0, "period": self._geom_period0_ns},
+            "truth": {"last": None, "count": 0, "period": self._geom_period0_ns},
+        }
+        self._recent_est: OrderedDict[int, tuple] = OrderedDict()
+        self._recent_truth: OrderedDict[int, tuple] = OrderedDict()
+
+    # ---------------------------------------------------------------- context manager
+    def __enter__(self) -> RerunLogger:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- live API
+    def log_state(
+        self,
+        t_ns,
+        q_IG=None,
+        p_G=None,
+        v_G=None,
+        bg=None,
+        ba=None,
+        P=None,
+    ) -> None:
+        """Log one filter estimate (buffered).
+
+        Either ``log_state(t_ns, q_IG, p_G, v_G, bg, ba, P=None)`` or
+        ``log_state(state, P=None)`` with a :class:`eskf.NominalState`-like object (attributes
+        ``q, bg, v, ba, p`` and ``t`` [s]; its time becomes ``round(t · 1e9)`` ns, so float
+        seconds limit the precision -- pass ``t_ns`` explicitly for exact stamps:
+        ``log_state(state, P=P, t_ns=...)`` is spelled ``log_state(t_ns, state.q, ...)``).
+        ``log_state(state, P)`` (covariance as second positional argument) also works.
+
+        Parameters
+        ----------
+        t_ns : int or NominalState-like
+            Sample time [ns] on the ``imu_time`` timeline, or a state object.
+        q_IG : array_like, shape (4,)
+            JPL quaternion (x, y, z, w) of the rotation G→I (= Hamilton body-to-world).
+        p_G, v_G : array_like, shape (3,)
+            Position [m] and velocity [m/s] of the IMU in {G}.
+        bg, ba : array_like, shape (3,)
+            Gyroscope [rad/s] and accelerometer [m/s²] biases.
+        P : array_like, shape (n, n) with n >= 15, or (15,), optional
+            Error-state covariance (order ``[δθ, b_g, v, b_a, p]``, clones may follow) or its
+            diagonal. Without it, no σ bounds and no ellipsoid are logged for this sample.
+        """
+        if hasattr(t_ns, "q") and hasattr(t_ns, "p"):
+            state = t_ns
+            if q_IG is not None and P is None:
+                P = q_IG
+            t_ns, q_IG, p_G, v_G, bg, ba = (
+                int(round(float(state.t) * 1e9)),
+                state.q,
+                state.p,
+                state.v,
+                state.bg,
+                state.ba,
+            )
+        self._check_open()
+        t = int(t_ns)
+        q = np.asarray(q_IG, dtype=float).reshape(4)
+        p = np.asarray(p_G, dtype=float).reshape(3)
+        v = np.asarray(v_G, dtype=float).reshape(3)
+        g = np.asarray(bg, dtype=float).reshape(3)
+        a = np.asarray(ba, dtype=float).reshape(3)
+        diag = np.full(15, np.nan)
+        pp = None
+        if P is not None:
+            Pa = np.asarray(P, dtype=float)
+            if Pa.ndim == 2 and Pa.shape[0] == Pa.shape[1] and Pa.shape[0] >= 15:
+                diag = np.diag(Pa)[:15].copy()
+                pp = Pa[_P, _P].copy()
+            elif Pa.shape == (15,):
+                diag = Pa.copy()
+            else:
+                raise ValueError(f"P must be (n, n) with n >= 15 or (15,), got {Pa.shape}")
+        geom = self._is_geometry_sample("est", t)
+        self._buf["est"].append((t, q, p, v, g, a, diag, pp, geom))
+        truth = self._recent_truth.get(t)
+        if truth is not None:
+            self._buf["err"].append((t, q, p, v, diag, *truth))
+        self._remember(self._recent_est, t, (q, p, v, diag))
+        self._maybe_flush(t)
+
+    def log_truth(self, t_ns, q_IG=None, p_G=None, v_G=None) -> None:
+        """Log one ground-truth pose (buffered).
+
+        ``log_truth(t_ns, q_IG, p_G, v_G=None)`` or ``log_truth(state)`` (attributes ``q, p``,
+        optionally ``v``, and ``t`` [s]). When an estimate with exactly the same ``t_ns`` was
+        (or is next) logged, their error ``truth ⊖ estimate`` is logged too (the 64 most recent
+        samples of each are kept for this pairing).
+
+        Parameters
+        ----------
+        t_ns : int or state-like
+            Time [ns].
+        q_IG : array_like, shape (4,)
+            True JPL quaternion (x, y, z, w).
+        p_G : array_like, shape (3,)
+            True position [m].
+        v_G : array_like, shape (3,), optional
+            True velocity [m/s] (enables the velocity error).
+        """
+        if hasattr(t_ns, "q") and hasattr(t_ns, "p"):
+            state = t_ns
+            t_ns, q_IG, p_G = int(round(float(state.t) * 1e9)), state.q, state.p
+            v_G = getattr(state, "v", None)
+        self._check_open()
+        t = int(t_ns)
+        q = np.asarray(q_IG, dtype=float).reshape(4)
+        p = np.asarray(p_G, dtype=float).reshape(3)
+        v = None if v_G is None else np.asarray(v_G, dtype=float).reshape(3)
+        geom = self._is_geometry_sample("truth", t)
+        self._buf["truth"].append((t, q, p, geom))
+        est = self._recent_est.get(t)
+        if est is not None:
+            self._buf["err"].append((t, *est, q, p, v))
+        self._remember(self._recent_truth, t, (q, p, v))
+        self._maybe_flush(t)
+
+    def flush(self) -> None:
+        """Send the buffered live samples now (and flush the rerun stream)."""
+        self._flush_buffers()
+        self.rec.flush()
+
+    def close(self) -> None:
+        """Flush everything and, if this logger created the stream, disconnect it.
+
+        Disconnecting writes the ``.rrd`` footer. Calling ``close`` twice is harmless.
+        """
+        if self._closed:
+            return
+        self._flush_buffers()
+        self.rec.flush()
+        if self._owns:
+            self.rec.disconnect()
+        self._closed = True
+
+    # ---------------------------------------------------------------- batched API
+    def log_states(
+        self,
+        t_ns,
+        q_IG,
+        p_G,
+        v_G,
+        bg,
+        ba,
+        P=None,
+        *,
+        P_diag=None,
+        P_pp=None,
+    ) -> None:
+        """Log a block of N estimates with ``send_columns`` (time series complete, 3D decimated).
+
+        Parameters
+        ----------
+        t_ns : array_like of int, shape (N,)
+            Times [ns] (int64; exact).
+        q_IG : array_like, shape (N, 4)
+            JPL quaternions (x, y, z, w) G→I (= Hamilton body-to-world), logged unchanged.
+        p_G, v_G : array_like, shape (N, 3)
+            Position [m] and velocity [m/s] in {G}.
+        bg, ba : array_like, shape (N, 3)
+            Gyroscope [rad/s] and accelerometer [m/s²] biases.
+        P : array_like, shape (N, n, n) with n >= 15, or (N, 15), optional
+            Covariances (order ``[δθ, b_g, v, b_a, p]``) or their diagonals.
+        P_diag : array_like, shape (N, 15), optional
+            Diagonals, as an alternative to ``P``.
+        P_pp : array_like, shape (N, 3, 3), optional
+            Full position blocks for rotated ellipsoids when only the diagonal is given.
+
+        Notes
+        -----
+        At most ``max_geometry_points`` evenly spaced samples (first and last included) feed
+        the line strip and the covariance ellipsoids.
+        """
+        self._check_open()
+        t = _as_t_ns(t_ns)
+        n = t.shape[0]
+        q = _as_rows(q_IG, n, 4, "q_IG")
+        p = _as_rows(p_G, n, 3, "p_G")
+        v = _as_rows(v_G, n, 3, "v_G")
+        g = _as_rows(bg, n, 3, "bg")
+        a = _as_rows(ba, n, 3, "ba")
+        diag, pp = _split_covariance(P, P_diag, P_pp, n)
+        if n == 0:
+            return
+        gidx = _decimation_indices(n, self.max_geometry_points)
+        self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx)
+
+    def log_truth_states(self, t_ns, q_IG, p_G) -> None:
+        """Log a block of N ground-truth poses (pose full rate, path decimated).
+
+        Parameters
+        ----------
+        t_ns : array_like of int, shape (N,)
+            Times [ns].
+        q_IG : array_like, shape (N, 4)
+            True JPL quaternions (x, y, z, w).
+        p_G : array_like, shape (N, 3)
+            True positions [m].
+        """
+        self._check_open()
+        t = _as_t_ns(t_ns)
+        n = t.shape[0]
+        q = _as_rows(q_IG, n, 4, "q_IG")
+        p = _as_rows(p_G, n, 3, "p_G")
+        if n == 0:
+            return
+        self._emit_truth(t, q, p, _decimation_indices(n, self.max_geometry_points))
+
+    def log_errors(self, t_ns, q_IG, p_G, v_G, P_diag, truth: dict) -> None:
+        """Log the errors ``truth ⊖ estimate`` with ±3σ bounds (truth interpolated in time).
+
+        Parameters
+        ----------
+        t_ns : array_like of int, shape (N,)
+            Estimate times [ns].
+        q_IG, p_G, v_G : array_like, shapes (N, 4), (N, 3), (N, 3)
+            Estimates.
+        P_diag : array_like, shape (N, 15) or None
+            Covariance diagonals (for the bounds).
+        truth : dict
+            ``{"t_ns": (M,) int, "q_IG": (M, 4), "p_G": (M, 3)}`` and optionally
+            ``"v_G": (M, 3)``. Positions (and velocities) are interpolated linearly, attitudes
+            by slerp; estimates outside the truth's time span get no error.
+        """
+        self._check_open()
+        t = _as_t_ns(t_ns)
+        n = t.shape[0]
+        q = _as_rows(q_IG, n, 4, "q_IG")
+        p = _as_rows(p_G, n, 3, "p_G")
+        v = _as_rows(v_G, n, 3, "v_G")
+        tt, tq, tp, tv = _check_truth(truth)
+        if n == 0 or tt.shape[0] == 0:
+            return
+        mask, q_t, p_t, v_t = _interpolate_truth(t, tt, tq, tp, tv)
+        diag = None if P_diag is None else np.asarray(P_diag, dtype=float)[mask]
+        err = _error_rows(t[mask], q[mask], p[mask], v[mask], q_t, p_t, v_t)
+        self._emit_errors(err, diag)
+
+    # ---------------------------------------------------------------- internals
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("RerunLogger is closed")
+
+    @staticmethod
+    def _remember(store: OrderedDict, t: int, value: tuple) -> None:
+        store[t] = value
+        store.move_to_end(t)
+        while len(store) > 64:
+            store.popitem(last=False)
+
+    def _is_geometry_sample(self, kind: str, t: int) -> bool:
+        g = self._geom[kind]
+        if g["last"] is not None and abs(t - g["last"]) < g["period"]:
+            return False
+        g["last"] = t
+        g["count"] += 1
+        if g["count"] % max(1, self.max_geometry_points // 2) == 0:
+            g["period"] *= 2
+        return True
+
+    def _maybe_flush(self, t: int) -> None:
+        if self._buf_t0 is None:
+            self._buf_t0 = t
+        n = max(len(self._buf["est"]), len(self._buf["truth"]))
+        if n >= self.flush_every or abs(t - self._buf_t0) >= self._flush_period_ns:
+            self._flush_buffers()
+
+    def _flush_buffers(self) -> None:
+        est, truth, err = self._buf["est"], self._buf["truth"], self._buf["err"]
+        self._buf = {"est": [], "truth": [], "err": []}
+        self._buf_t0 = None
+        if est:
+            t = np.array([r[0] for r in est], dtype=np.int64)
+            q, p, v, g, a, diag = (np.array([r[i] for r in est]) for i in range(1, 7))
+            geom = np.array([r[8] for r in est], dtype=bool)
+            gidx = np.flatnonzero(geom)
+            # full P_pp where given, else the diagonal (axis-aligned ellipsoid), else NaN
+            pp = np.zeros((len(est), 3, 3))
+            pp[:, [0, 1, 2], [0, 1, 2]] = diag[:, _P]
+            for i, r in enumerate(est):
+                if r[7] is not None:
+                    pp[i] = r[7]
+            if np.isnan(diag).all():
+                diag = None
+            self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx)
+        if truth:
+            t = np.array([r[0] for r in truth], dtype=np.int64)
+            q = np.array([r[1] for r in truth])
+            p = np.array([r[2] for r in truth])
+            gidx = np.flatnonzero(np.array([r[3] for r in truth], dtype=bool))
+            self._emit_truth(t, q, p, gidx)
+        if err:
+            t = np.array([r[0] for r in err], dtype=np.int64)
+            q_e, p_e, v_e, diag = (np.array([r[i] for r in err]) for i in range(1, 5))
+            q_t, p_t = np.array([r[5] for r in err]), np.array([r[6] for r in err])
+            has_v = [r[7] is not None for r in err]
+            rows = _error_rows(t, q_e, p_e, v_e, q_t, p_t, None)
+            if all(has_v):
+                rows["v"] = np.array([r[7] for r in err]) - v_e
+            self._emit_errors(rows, None if np.isnan(diag).all() else diag)
+
+    def _band(
+        self,
+        entity: str,
+        label: str,
+        tcol: Any,
+        value: np.ndarray | None,
+        var: np.ndarray | None,
+        scale: float = 1.0,
+    ) -> None:
+        """Log one entity with rows ``[value (3), value + 3σ (3), value - 3σ (3)]``.
+
+        ``value`` (N, 3) or None (then the bounds are ``±3σ`` around 0 and the rows have 6
+        scalars); ``var`` (N, 3) variances or None (then only the value). Everything is
+        multiplied by ``scale`` (e.g. rad → deg). A negative variance gives NaN bounds.
+        """
+        rr = _rr()
+        import pyarrow as pa
+
+        n_val = 0 if value is None else 3
+        n_bnd = 0 if var is None else 6
+        k = n_val + n_bnd
+        if k == 0:
+            return
+        n = len(value) if value is not None else len(var)
+        out = np.empty((n, k))
+        if value is not None:
+            np.multiply(value, scale, out=out[:, :3])
+        if var is not None:
+            plus, minus = out[:, n_val : n_val + 3], out[:, n_val + 3 :]
+            with np.errstate(invalid="ignore"):
+                np.sqrt(var, out=plus)
+            plus *= 3.0 * scale
+            np.negative(plus, out=minus)
+            if value is not None:
+                plus += out[:, :3]
+                minus += out[:, :3]
+        if entity not in self._styled:
+            names, colors, widths = [], [], []
+            parts = ([("", 255, 2.0)] if value is not None else []) + (
+                [(" +3σ", 110, 1.0), (" -3σ", 110, 1.0)] if var is not None else []
+            )
+            for tag, alpha, width in parts:
+                for ax, rgb in zip(_AXES, _AXIS_RGB, strict=True):
+                    names.append(f"{label}_{ax}{tag}")
+                    colors.append([*rgb.tolist(), alpha])
+                    widths.append(width)
+            self.rec.log(
+                entity,
+                rr.SeriesLines(names=names, colors=np.array(colors, np.uint8), widths=widths),
+                static=True,
+            )
+            self._styled.add(entity)
+        # zero-copy: one float64 arrow array of the (N, k) rows, offsets every k values
+        column = rr.ComponentColumn(
+            rr.Scalars.descriptor_scalars(),
+            _ArrowBatch(pa.array(out.reshape(-1)), rr.Scalars.descriptor_scalars()),
+            offsets=np.arange(0, n * k + 1, k, dtype=np.int32),
+        )
+        self.rec.send_columns(entity, indexes=[tcol], columns=[column])
+
+    def _emit_estimates(
+        self,
+        t: np.ndarray,
+        q: np.ndarray,
+        p: np.ndarray,
+        v: np.ndarray,
+        g: np.ndarray,
+        a: np.ndarray,
+        diag: np.ndarray | None,
+        pp: np.ndarray | None,
+        gidx: np.ndarray,
+    ) -> None:
+        rr = _rr()
+        rec = self.rec
+        tcol = _time_column(t)
+        rec.send_columns(
+            EST_POSE,
+            indexes=[tcol],
+            columns=rr.Transform3D.columns(translation=p, quaternion=q),
+        )
+        self._band(PLOT_VELOCITY, "v", tcol, v, None if diag is None else diag[:, _V])
+        self._band(PLOT_GYRO_BIAS, "bg", tcol, g, None if diag is None else diag[:, _BG])
+        self._band(PLOT_ACCEL_BIAS, "ba", tcol, a, None if diag is None else diag[:, _BA])
+        if diag is not None:
+            self._band(PLOT_ATTITUDE_SIGMA, "dtheta", tcol, None, diag[:, _THETA], _RAD2DEG)
+        if gidx.size == 0:
+            return
+        tg = t[gidx]
+        self._strips["est"].add(rec, tg, p[gidx], rr.components.Radius.ui_points(1.5))
+        if pp is not None:
+            half, quat = covariance_ellipsoids(pp[gidx], 3.0)
+        elif diag is not None:
+            half = 3.0 * _sigma(diag[gidx][:, _P])
+            quat = np.tile([0.0, 0.0, 0.0, 1.0], (gidx.size, 1))
+        else:
+            return
+        ok = np.isfinite(half).all(axis=1)
+        if not ok.any():
+            return
+        rec.send_columns(
+            EST_COV,
+            indexes=[_time_column(tg[ok])],
+            columns=rr.Ellipsoids3D.columns(
+                centers=p[gidx][ok], half_sizes=half[ok], quaternions=quat[ok]
+            ),
+        )
+
+    def _emit_truth(self, t: np.ndarray, q: np.ndarray, p: np.ndarray, gidx: np.ndarray) -> None:
+        rr = _rr()
+        if not self._truth_axes_logged:
+            self.rec.log(TRUTH_POSE, rr.TransformAxes3D(0.8 * self._axis_length), static=True)
+            self._truth_axes_logged = True
+        self.rec.send_columns(
+            TRUTH_POSE,
+            indexes=[_time_column(t)],
+            columns=rr.Transform3D.columns(translation=p, quaternion=q),
+        )
+        if gidx.size:
+            self._strips["truth"].add(
+                self.rec, t[gidx], p[gidx], rr.components.Radius.ui_points(1.0)
+            )
+
+    def _emit_errors(self, err: dict[str, np.ndarray], diag: np.ndarray | None) -> None:
+        if len(err["t_ns"]) == 0:
+            return
+        tcol = _time_column(err["t_ns"])
+
+        def var(sl: slice) -> np.ndarray | None:
+            return None if diag is None else diag[:, sl]
+
+        self._band(PLOT_ERR_POSITION, "dp", tcol, err["p"], var(_P))
+        self._band(PLOT_ERR_ATTITUDE, "dtheta", tcol, err["theta"], var(_THETA), _RAD2DEG)
+        if "v" in err:
+            self._band(PLOT_ERR_VELOCITY, "dv", tcol, err["v"], var(_V))
+
+
+def _check_truth(truth: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    try:
+        tt = _as_t_ns(truth["t_ns"])
+        m = tt.shape[0]
+        tq = _as_rows(truth["q_IG"], m, 4, "truth['q_IG']")
+        tp = _as_rows(truth["p_G"], m, 3, "truth['p_G']")
+    except KeyError as exc:
+        raise ValueError(
+            f"truth must be a dict with keys 't_ns', 'q_IG', 'p_G'; missing {exc}"
+        ) from None
+    tv = truth.get("v_G")
+    if tv is not None:
+        tv = _as_rows(tv, m, 3, "truth['v_G']")
+    return tt, tq, tp, tv
+
+
+def log_trajectory(
+    path,
+    t_ns,
+    q_IG,
+    p_G,
+    v_G,
+    bg,
+    ba,
+    P=None,
+    truth: dict | None = None,
+    spawn: bool = False,
+    max_geometry_points: int = 2000,
+    recording_id: str = "eskf",
+    *,
+    P_diag=None,
+    P_pp=None,
+    recording: rr_types.RecordingStream | None = None,
+    chunk_points: int = 256,
+    view_coordinates: str = "RIGHT_HAND_Z_UP",
+) -> None:
+    """Log a whole estimated trajectory (and optionally its ground truth) in batches.
+
+    Every series uses ``send_columns`` (one call per entity), so an hour at 200 Hz
+    (720 000 samples) takes a few seconds at most. Time series are complete; the 3D path and the
+    covariance ellipsoids are decimated to ``max_geometry_points`` evenly spaced samples; the
+    pose transform is logged at full rate. A layout (:func:`make_blueprint`) is sent with the
+    recording.
+
+    Parameters
+    ----------
+    path : str or path-like or None
+        ``.rrd`` file to write (complete when this function returns), or None.
+    t_ns : array_like of int, shape (N,)
+        Sample times [ns] on the ``imu_time`` timeline (exact int64).
+    q_IG : array_like, shape (N, 4)
+        JPL quaternions (x, y, z, w), G→I; logged unchanged as Hamilton body-to-world.
+    p_G, v_G : array_like, shape (N, 3)
+        Position [m] and velocity [m/s] of the IMU in {G}.
+    bg, ba : array_like, shape (N, 3)
+        Gyroscope [rad/s] and accelerometer [m/s²] biases.
+    P : array_like, shape (N, n, n) with n >= 15, or (N, 15), optional
+        Error-state covariances (order ``[δθ, b_g, v, b_a, p]``) or their diagonals. With only
+        the diagonal, ellipsoids are axis-aligned (unless ``P_pp`` is given).
+    truth : dict, optional
+        ``{"t_ns": (M,) int, "q_IG": (M, 4), "p_G": (M, 3)}`` (optionally ``"v_G": (M, 3)``):
+        logged as a trajectory, and interpolated to ``t_ns`` for the errors with ±3σ bounds.
+    spawn : bool, optional
+        Also open a viewer (default False).
+    max_geometry_points : int, optional
+        Maximum number of decimated 3D samples (path points, ellipsoids), default 2000.
+    recording_id : str, optional
+        Rerun recording id (default ``"eskf"``).
+    P_diag : array_like, shape (N, 15), optional
+        Covariance diagonals, alternative to ``P``.
+    P_pp : array_like, shape (N, 3, 3), optional
+        Position covariance blocks (rotated ellipsoids together with ``P_diag``).
+    recording : rerun.RecordingStream, optional
+        Log into this existing stream instead of creating one (``path`` must be None and
+        ``spawn`` False).
+    chunk_points : int, optional
+        Points per line-strip chunk entity (default 256).
+    view_coordinates : str, optional
+        :class:`rerun.ViewCoordinates` constant for ``world`` (default ``"RIGHT_HAND_Z_UP"``).
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes, or when there is nowhere to log.
+    TypeError
+        If ``t_ns`` is not an integer array.
+    """
+    t = _as_t_ns(t_ns)
+    n = t.shape[0]
+    q = _as_rows(q_IG, n, 4, "q_IG")
+    p = _as_rows(p_G, n, 3, "p_G")
+    v = _as_rows(v_G, n, 3, "v_G")
+    diag, pp = _split_covariance(P, P_diag, P_pp, n)
+    checked = _check_truth(truth) if truth is not None else None
+    logger = RerunLogger(
+        recording_id,
+        path,
+        spawn,
+        recording=recording,
+        blueprint=make_blueprint(
+            with_truth=checked is not None,
+            with_velocity_error=checked is not None and checked[3] is not None,
+        ),
+        max_geometry_points=max_geometry_points,
+        chunk_points=chunk_points,
+        view_coordinates=view_coordinates,
+    )
+    try:
+        logger.log_states(t, q, p, v, bg, ba, P_diag=diag, P_pp=pp)
+        if checked is not None:
+            tt, tq, tp, tv = checked
+            logger.log_truth_states(tt, tq, tp)
+            truth_d = {"t_ns": tt, "q_IG": tq, "p_G": tp, "v_G": tv}
+            logger.log_errors(t, q, p, v, diag, truth_d)
+    finally:
+        logger.close()
