@@ -1,0 +1,420 @@
+"""Tests of the rerun adapter: write recordings headless, read them back, compare values."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rerun")
+pa = pytest.importorskip("pyarrow")
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from eskf.viz import rerun_logger as rl  # noqa: E402
+
+T0_NS = 1_403_636_579_763_555_584  # EuRoC-like stamp; with the odd offsets below not a float64
+F32 = dict(rtol=2e-6, atol=1e-6)  # rerun stores 3D data as float32
+
+
+# --------------------------------------------------------------------------------------------
+# reading a recording back
+# --------------------------------------------------------------------------------------------
+
+
+def _values(col) -> list[np.ndarray]:
+    """One numpy array per row of a list<...> arrow column (fixed-size lists become rows)."""
+    col = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+    rows = []
+    for i in range(len(col)):
+        item = col[i].values
+        if pa.types.is_fixed_size_list(item.type):
+            k = item.type.list_size
+            rows.append(np.asarray(item.flatten().to_numpy(zero_copy_only=False)).reshape(-1, k))
+        elif pa.types.is_list(item.type):  # LineStrips3D: list<list<fixed_size_list>>
+            strips = []
+            for j in range(len(item)):
+                pts = item[j].values
+                strips.append(np.asarray(pts.flatten().to_numpy()).reshape(-1, 3))
+            rows.append(strips)
+        else:
+            rows.append(np.asarray(item.to_numpy(zero_copy_only=False)))
+    return rows
+
+
+def read_rrd(path) -> dict[str, dict]:
+    """``{entity: {"t": int64 (R,), column: [row values], ..., "static": {column: value}}}``.
+
+    Temporal rows are merged over chunks and sorted by ``imu_time``.
+    """
+    from rerun.chunk import RrdReader
+
+    out: dict[str, dict] = {}
+    for ch in RrdReader(str(path)).stream():
+        rb = ch.to_record_batch()
+        ent = out.setdefault(ch.entity_path.lstrip("/"), {"t": [], "static": {}, "cols": {}})
+        names = [n for n in rb.schema.names if n != "rerun.controls.RowId"]
+        if "imu_time" in names:
+            t = rb.column("imu_time").cast(pa.int64()).to_numpy()
+            ent["t"].append(t)
+            for n in names:
+                if n in ("imu_time", "log_time", "log_tick"):
+                    continue
+                ent["cols"].setdefault(n, []).extend(_values(rb.column(n)))
+        else:
+            for n in names:
+                ent["static"][n] = _values(rb.column(n))[-1]
+    for ent in out.values():
+        if ent["t"]:
+            t = np.concatenate(ent["t"])
+            order = np.argsort(t, kind="stable")
+            ent["t"] = t[order]
+            for n, rows in ent["cols"].items():
+                assert len(rows) == len(t), n
+                ent["cols"][n] = [rows[i] for i in order]
+        else:
+            ent["t"] = np.zeros(0, np.int64)
+    return out
+
+
+def stacked(ent: dict, col: str) -> np.ndarray:
+    """Rows of a column stacked into (R, k) (each row must hold one instance)."""
+    return np.stack([np.asarray(r).reshape(-1) for r in ent["cols"][col]])
+
+
+# --------------------------------------------------------------------------------------------
+# test data
+# --------------------------------------------------------------------------------------------
+
+
+def random_spd(rng, n, scale):
+    A = rng.standard_normal((n, n))
+    return scale * (A @ A.T + 0.1 * np.eye(n))
+
+
+def make_run(n=40, seed=0, full=True):
+    rng = np.random.default_rng(seed)
+    t_ns = T0_NS + np.arange(n, dtype=np.int64) * 5_000_003 + 1
+    q = Rotation.random(n, random_state=seed).as_quat()  # JPL q_IG numbers (= Hamilton R_GI)
+    p = rng.standard_normal((n, 3)) * 5.0
+    v = rng.standard_normal((n, 3))
+    bg = 1e-3 * rng.standard_normal((n, 3))
+    ba = 1e-2 * rng.standard_normal((n, 3))
+    P = np.stack([random_spd(rng, 15, 1e-3 * (1 + k)) for k in range(n)])
+    assert np.abs(P[:, 12, 13]).min() > 0  # a genuinely non-diagonal P_pp
+    return dict(t_ns=t_ns, q=q, p=p, v=v, bg=bg, ba=ba, P=P if full else None)
+
+
+def check_band(ent, value, var, scale=1.0):
+    rows = stacked(ent, "Scalars:scalars")
+    k = 0
+    if value is not None:
+        np.testing.assert_allclose(rows[:, 0:3], scale * value, rtol=1e-12, atol=1e-15)
+        k = 3
+    s3 = 3.0 * scale * np.sqrt(var)
+    center = 0.0 if value is None else scale * value
+    np.testing.assert_allclose(rows[:, k : k + 3], center + s3, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(rows[:, k + 3 : k + 6], center - s3, rtol=1e-12, atol=1e-15)
+
+
+def assert_ellipsoids_reproduce(half, quat, P_pp):
+    R = Rotation.from_quat(quat).as_matrix()
+    rec = R @ (((half / 3.0) ** 2)[:, :, None] * np.swapaxes(R, 1, 2))
+    scale = np.linalg.norm(P_pp, axis=(1, 2))[:, None, None]
+    np.testing.assert_allclose(rec / scale, P_pp / scale, atol=2e-6)
+
+
+# --------------------------------------------------------------------------------------------
+# tests
+# --------------------------------------------------------------------------------------------
+
+
+def test_import_eskf_does_not_import_rerun():
+    code = (
+        "import sys, eskf, eskf.viz, eskf.viz.rerun_logger; "
+        "assert 'rerun' not in sys.modules, 'rerun imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    subprocess.run(
+        [sys.executable, "-c", "import eskf, sys; assert 'rerun' not in sys.modules"], check=True
+    )
+
+
+def test_covariance_ellipsoids_rotation_right_handed():
+    rng = np.random.default_rng(3)
+    P = np.stack([random_spd(rng, 3, 0.5) for _ in range(20)])
+    # an eigenvector basis that numpy returns with det -1 must be made a rotation
+    P[0] = np.diag([1.0, 4.0, 9.0])[[0, 2, 1]][:, [0, 2, 1]]
+    P[1] = 2.0 * np.eye(3)  # isotropic: any rotation is fine
+    half, quat = rl.covariance_ellipsoids(P)
+    R = Rotation.from_quat(quat).as_matrix()
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.sort(half, 1), np.sort(3 * np.sqrt(np.linalg.eigvalsh(P)), 1))
+    rec = R @ (((half / 3.0) ** 2)[:, :, None] * np.swapaxes(R, 1, 2))
+    np.testing.assert_allclose(rec, P, rtol=1e-10, atol=1e-12)
+    # a single (3, 3) matrix; round-off negative eigenvalue clipped; NaN input flagged
+    h1, q1 = rl.covariance_ellipsoids(np.diag([4.0, -1e-18, 1.0]))
+    assert h1.shape == (3,) and q1.shape == (4,)
+    np.testing.assert_allclose(np.sort(h1), [0.0, 3.0, 6.0])
+    hn, qn = rl.covariance_ellipsoids(np.full((1, 3, 3), np.nan))
+    assert np.isnan(hn).all() and np.allclose(qn, [0, 0, 0, 1])
+
+
+def test_log_trajectory_roundtrip_full_covariance(tmp_path):
+    d = make_run()
+    path = tmp_path / "run.rrd"
+    rl.log_trajectory(
+        path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], d["P"], chunk_points=16
+    )
+    rec = read_rrd(path)
+    diag = np.einsum("nii->ni", d["P"])
+
+    pose = rec[rl.EST_POSE]
+    np.testing.assert_array_equal(pose["t"], d["t_ns"])  # exact nanoseconds
+    assert pose["t"][0] == T0_NS + 1
+    np.testing.assert_allclose(stacked(pose, "Transform3D:translation"), d["p"], **F32)
+    # the JPL q_IG numbers unchanged = Hamilton body-to-world xyzw
+    np.testing.assert_allclose(stacked(pose, "Transform3D:quaternion"), d["q"], **F32)
+    assert "TransformAxes3D:axis_length" in pose["static"]
+
+    for entity, value, sl in (
+        (rl.PLOT_VELOCITY, d["v"], slice(6, 9)),
+        (rl.PLOT_GYRO_BIAS, d["bg"], slice(3, 6)),
+        (rl.PLOT_ACCEL_BIAS, d["ba"], slice(9, 12)),
+    ):
+        np.testing.assert_array_equal(rec[entity]["t"], d["t_ns"])
+        check_band(rec[entity], value, diag[:, sl])
+        assert len(rec[entity]["static"]["SeriesLines:names"]) == 9
+    check_band(rec[rl.PLOT_ATTITUDE_SIGMA], None, diag[:, 0:3], scale=180 / np.pi)
+
+    cov = rec[rl.EST_COV]
+    np.testing.assert_array_equal(cov["t"], d["t_ns"])
+    half = stacked(cov, "Ellipsoids3D:half_sizes")
+    quat = stacked(cov, "Ellipsoids3D:quaternions")
+    P_pp = d["P"][:, 12:15, 12:15]
+    np.testing.assert_allclose(
+        np.sort(half, 1), 3 * np.sqrt(np.linalg.eigvalsh(P_pp)), rtol=2e-6, atol=1e-9
+    )
+    assert_ellipsoids_reproduce(half, quat, P_pp)
+    np.testing.assert_allclose(stacked(cov, "Ellipsoids3D:centers"), d["p"], **F32)
+
+    # growing path in chunks of 16 points: the last strip of each chunk, joined, is the path
+    chunks = sorted(e for e in rec if e.startswith(rl.EST_PATH + "/"))
+    assert len(chunks) == 3  # 40 points, chunks share end points: 16 + 15 + 9
+    pts = [rec[chunks[0]]["cols"]["LineStrips3D:strips"][-1][0]]
+    pts += [rec[c]["cols"]["LineStrips3D:strips"][-1][0][1:] for c in chunks[1:]]
+    np.testing.assert_allclose(np.concatenate(pts), d["p"], **F32)
+    first = rec[chunks[0]]
+    assert first["t"][0] == d["t_ns"][1]  # a strip needs two points
+    for t, strip in zip(first["t"], first["cols"]["LineStrips3D:strips"], strict=True):
+        k = int(np.flatnonzero(d["t_ns"] == t)[0])
+        np.testing.assert_allclose(strip[0], d["p"][: k + 1], **F32)  # path up to time t
+
+    assert rl.TRUTH_POSE not in rec and rl.PLOT_ERR_POSITION not in rec
+    from rerun.chunk import RrdReader
+
+    assert len(RrdReader(str(path)).blueprints()) == 1  # layout sent with the recording
+
+
+def test_log_trajectory_diagonal_only_axis_aligned(tmp_path):
+    d = make_run(n=25, seed=1)
+    diag = np.einsum("nii->ni", d["P"])
+    path = tmp_path / "diag.rrd"
+    rl.log_trajectory(path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], P_diag=diag)
+    rec = read_rrd(path)
+    cov = rec[rl.EST_COV]
+    np.testing.assert_allclose(
+        stacked(cov, "Ellipsoids3D:half_sizes"), 3 * np.sqrt(diag[:, 12:15]), **F32
+    )
+    np.testing.assert_allclose(
+        stacked(cov, "Ellipsoids3D:quaternions"), np.tile([0, 0, 0, 1.0], (25, 1))
+    )
+    check_band(rec[rl.PLOT_VELOCITY], d["v"], diag[:, 6:9])
+    # the same through the positional P argument with shape (N, 15)
+    path2 = tmp_path / "diag2.rrd"
+    rl.log_trajectory(path2, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], diag)
+    check_band(read_rrd(path2)[rl.PLOT_GYRO_BIAS], d["bg"], diag[:, 3:6])
+
+
+def test_log_trajectory_decimates_geometry_keeps_series(tmp_path):
+    n = 3000
+    t_ns = T0_NS + np.arange(n, dtype=np.int64) * 5_000_000
+    s = np.arange(n) * 0.005
+    p = np.stack([np.cos(s), np.sin(s), 0.01 * s], 1)
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    z = np.zeros((n, 3))
+    diag = np.full((n, 15), 1e-4)
+    path = tmp_path / "dec.rrd"
+    rl.log_trajectory(path, t_ns, q, p, z, z, z, diag, max_geometry_points=100)
+    rec = read_rrd(path)
+    assert len(rec[rl.EST_POSE]["t"]) == n  # pose complete
+    assert len(rec[rl.PLOT_VELOCITY]["t"]) == n  # series complete
+    cov_t = rec[rl.EST_COV]["t"]
+    assert len(cov_t) == 100 and cov_t[0] == t_ns[0] and cov_t[-1] == t_ns[-1]
+    chunks = [e for e in rec if e.startswith(rl.EST_PATH + "/")]
+    last = max(len(rec[c]["cols"]["LineStrips3D:strips"][-1][0]) for c in chunks)
+    assert last == 100
+    # the decimated path lies on the trajectory, first and last sample included
+    strip = rec[chunks[0]]["cols"]["LineStrips3D:strips"][-1][0]
+    np.testing.assert_allclose(strip[0], p[0], **F32)
+    np.testing.assert_allclose(strip[-1], p[-1], **F32)
+
+
+def test_log_trajectory_truth_errors(tmp_path):
+    # truth at 400 Hz, half a sample off the estimate grid; linear motion and constant rate,
+    # so that linear interpolation and slerp are exact
+    n = 60
+    t_est = T0_NS + np.arange(n, dtype=np.int64) * 5_000_000 + 7
+    t_truth = T0_NS + np.arange(-2, 2 * n + 4, dtype=np.int64) * 2_500_000 + 1_250_003
+
+    def p_true(t):
+        s = (t - T0_NS) * 1e-9
+        return np.stack([1.0 + 2.0 * s, -3.0 * s, 0.5 + 0.25 * s], 1)
+
+    def v_true(t):
+        return np.tile([2.0, -3.0, 0.25], (len(t), 1))
+
+    def R_true(t):
+        s = (t - T0_NS) * 1e-9
+        axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+        return Rotation.from_rotvec(0.7 * s[:, None] * axis) * Rotation.from_rotvec([0.1, 0.2, -1])
+
+    dtheta = np.array([0.01, -0.02, 0.015])  # JPL left error: q_true = exp_q(δθ) ⊗ q_est
+    dp = np.array([0.1, -0.2, 0.3])
+    dv = np.array([0.01, 0.02, -0.03])
+    # Hamilton: R_true = R_est · Exp(δθ)  =>  R_est = R_true · Exp(-δθ)  (conventions.md §4)
+    q_est = (R_true(t_est) * Rotation.from_rotvec(-dtheta)).as_quat()
+    p_est = p_true(t_est) - dp
+    v_est = v_true(t_est) - dv
+    rng = np.random.default_rng(5)
+    P = np.stack([random_spd(rng, 15, 1e-4) for _ in range(n)])
+    z = np.zeros((n, 3))
+    truth = {
+        "t_ns": t_truth,
+        "q_IG": R_true(t_truth).as_quat(),
+        "p_G": p_true(t_truth),
+        "v_G": v_true(t_truth),
+    }
+    path = tmp_path / "truth.rrd"
+    rl.log_trajectory(path, t_est, q_est, p_est, v_est, z, z, P, truth=truth)
+    rec = read_rrd(path)
+    diag = np.einsum("nii->ni", P)
+
+    tp = rec[rl.TRUTH_POSE]
+    np.testing.assert_array_equal(tp["t"], t_truth)
+    np.testing.assert_allclose(stacked(tp, "Transform3D:translation"), truth["p_G"], **F32)
+    np.testing.assert_allclose(stacked(tp, "Transform3D:quaternion"), truth["q_IG"], **F32)
+    assert any(e.startswith(rl.TRUTH_PATH + "/") for e in rec)
+
+    ep = rec[rl.PLOT_ERR_POSITION]
+    np.testing.assert_array_equal(ep["t"], t_est)  # every estimate is inside the truth span
+    rows = stacked(ep, "Scalars:scalars")
+    np.testing.assert_allclose(rows[:, :3], np.tile(dp, (n, 1)), atol=1e-9)
+    s3 = 3 * np.sqrt(diag[:, 12:15])
+    np.testing.assert_allclose(rows[:, 3:6], dp + s3, atol=1e-9)
+    np.testing.assert_allclose(rows[:, 6:9], dp - s3, atol=1e-9)
+
+    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "Scalars:scalars")
+    np.testing.assert_allclose(ea[:, :3], np.tile(np.degrees(dtheta), (n, 1)), atol=1e-7)
+    np.testing.assert_allclose(
+        ea[:, 3:6] - ea[:, :3], 3 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=1e-9
+    )
+    ev = stacked(rec[rl.PLOT_ERR_VELOCITY], "Scalars:scalars")
+    np.testing.assert_allclose(ev[:, :3], np.tile(dv, (n, 1)), atol=1e-9)
+
+    # estimates outside the truth's span get no error row
+    path2 = tmp_path / "short.rrd"
+    short = {k: v[: n // 2] for k, v in truth.items()}
+    rl.log_trajectory(path2, t_est, q_est, p_est, v_est, z, z, P, truth=short)
+    t_err = read_rrd(path2)[rl.PLOT_ERR_POSITION]["t"]
+    assert 0 < len(t_err) < n and t_err.max() <= short["t_ns"].max()
+
+
+def test_live_logger_roundtrip(tmp_path):
+    d = make_run(n=30, seed=2)
+    P_aug = np.zeros((30, 27, 27))  # IMU block followed by two clones
+    P_aug[:, :15, :15] = d["P"]
+    P_aug[:, 15:, 15:] = np.eye(12)
+    path = tmp_path / "live.rrd"
+    with rl.RerunLogger(
+        path=path, flush_every=7, geometry_period_s=0.0, with_truth=True, chunk_points=8
+    ) as log:
+        for k in range(20):  # explicit arrays, exact stamps
+            log.log_state(d["t_ns"][k], d["q"][k], d["p"][k], d["v"][k], d["bg"][k], d["ba"][k],
+                          P_aug[k])  # fmt: skip
+            if k % 4 == 0:  # truth at the same stamp, shifted by 1 m in x
+                log.log_truth(d["t_ns"][k], d["q"][k], d["p"][k] + [1.0, 0, 0])
+        for k in range(20, 30):  # a NominalState-like object, t in seconds
+            state = SimpleNamespace(
+                q=d["q"][k], bg=d["bg"][k], v=d["v"][k], ba=d["ba"][k], p=d["p"][k], t=k * 0.005
+            )
+            log.log_state(state, P=d["P"][k])
+        log.log_state(state, np.diag(d["P"][29]) * 2.0)  # (15,) diagonal as 2nd positional
+    with pytest.raises(RuntimeError, match="closed"):
+        log.log_state(state)
+    log.close()  # idempotent
+
+    rec = read_rrd(path)
+    pose = rec[rl.EST_POSE]
+    t_state = np.array([round(k * 0.005 * 1e9) for k in range(20, 30)] + [round(29 * 0.005 * 1e9)])
+    order = np.argsort(np.concatenate([d["t_ns"][:20], t_state]), kind="stable")
+    expected_t = np.concatenate([d["t_ns"][:20], t_state])[order]
+    np.testing.assert_array_equal(pose["t"], expected_t)
+    # the state-object samples have small stamps, so they sort first
+    np.testing.assert_array_equal(pose["t"][-20:], d["t_ns"][:20])
+    np.testing.assert_allclose(stacked(pose, "Transform3D:translation")[-20:], d["p"][:20], **F32)
+    np.testing.assert_allclose(stacked(pose, "Transform3D:quaternion")[-20:], d["q"][:20], **F32)
+
+    diag = np.einsum("nii->ni", d["P"])
+    vel = rec[rl.PLOT_VELOCITY]
+    rows = stacked(vel, "Scalars:scalars")[-20:]
+    np.testing.assert_allclose(rows[:, :3], d["v"][:20])
+    np.testing.assert_allclose(rows[:, 3:6], d["v"][:20] + 3 * np.sqrt(diag[:20, 6:9]))
+
+    cov = rec[rl.EST_COV]
+    assert len(cov["t"]) == 31  # geometry_period_s=0: every sample
+    half = stacked(cov, "Ellipsoids3D:half_sizes")[-20:]
+    quat = stacked(cov, "Ellipsoids3D:quaternions")[-20:]
+    assert_ellipsoids_reproduce(half, quat, d["P"][:20, 12:15, 12:15])
+
+    err = rec[rl.PLOT_ERR_POSITION]
+    np.testing.assert_array_equal(err["t"], d["t_ns"][0:20:4])
+    rows = stacked(err, "Scalars:scalars")
+    np.testing.assert_allclose(rows[:, :3], np.tile([1.0, 0, 0], (5, 1)), atol=1e-12)
+    np.testing.assert_allclose(rows[:, 3:6] - rows[:, :3], 3 * np.sqrt(diag[0:20:4, 12:15]))
+    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "Scalars:scalars")
+    np.testing.assert_allclose(ea[:, :3], 0.0, atol=1e-6)
+    np.testing.assert_array_equal(rec[rl.TRUTH_POSE]["t"], d["t_ns"][0:20:4])
+
+
+def test_live_geometry_is_decimated_in_imu_time(tmp_path):
+    path = tmp_path / "dec_live.rrd"
+    n = 2000  # 10 s at 200 Hz
+    t_ns = np.arange(n, dtype=np.int64) * 5_000_000
+    with rl.RerunLogger(path=path, geometry_period_s=0.1, max_geometry_points=20) as log:
+        for k in range(n):
+            log.log_state(t_ns[k], [0, 0, 0, 1], [k * 1e-3, 0, 0], [0.2, 0, 0], [0] * 3, [0] * 3,
+                          np.eye(15) * 1e-4)  # fmt: skip
+    rec = read_rrd(path)
+    assert len(rec[rl.EST_POSE]["t"]) == n and len(rec[rl.PLOT_VELOCITY]["t"]) == n
+    cov_t = rec[rl.EST_COV]["t"]
+    # 0.1 s spacing, doubling every 10 samples: 10 + 10 + 10 + (rest at 0.8 s) ≈ 36
+    assert 30 <= len(cov_t) <= 40
+    assert np.all(np.diff(cov_t) >= 100_000_000)
+
+
+def test_input_validation(tmp_path):
+    d = make_run(n=5)
+    args = (d["q"], d["p"], d["v"], d["bg"], d["ba"], d["P"])
+    with pytest.raises(TypeError, match="integer nanoseconds"):
+        rl.log_trajectory(tmp_path / "x.rrd", d["t_ns"] * 1e-9, *args)
+    with pytest.raises(ValueError, match="shape"):
+        rl.log_trajectory(tmp_path / "x.rrd", d["t_ns"], d["q"][:, :3], *args[1:])
+    with pytest.raises(ValueError, match="covariance"):
+        rl.log_trajectory(tmp_path / "x.rrd", d["t_ns"], *args[:-1], d["P"][:, :3, :3])
+    with pytest.raises(ValueError, match="nowhere to log"):
+        rl.RerunLogger()
+    with pytest.raises(ValueError, match="missing"):
+        rl.log_trajectory(tmp_path / "x.rrd", d["t_ns"], *args, truth={"t_ns": d["t_ns"]})
