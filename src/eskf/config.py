@@ -497,4 +497,4 @@ def config_to_yaml(cfg: Config) -> str:
     """The resolved configuration as YAML text (every key, defaults filled in)."""
     import yaml
 
-    return yaml.safe_dump(cfg.to_dict(), sort_keys=False, default_flow_style=None)
+    return yaml.safe_dump(cfg.to_dict(), sort_keys=False, default_flow_style=False)

@@ -1,0 +1,762 @@
+"""Command-line tool ``eskf``: propagate recorded IMU streams, inspect them, simulate, check configs.
+
+The CLI only parses arguments, loads inputs, calls library functions (:mod:`eskf.io`,
+:mod:`eskf.config`, :class:`eskf.propagator.Propagator`, :mod:`eskf.simulate`) and writes
+outputs. Exit codes: 0 success, 2 input/usage/config errors (one line on stderr naming
+file:line or the configuration key), 1 internal errors; no traceback unless ``--debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+log = logging.getLogger("eskf.cli")
+
+EPILOG_MAIN = """\
+examples:
+  eskf info imu0.csv
+  eskf propagate imu0.csv --config configs/euroc.yaml --init groundtruth_pose.txt \\
+       --from 1403636620.0 --to +10 --out traj.txt --covariance cov.npz
+  eskf propagate imu0.csv --config configs/euroc.yaml --init-static 5 --from 1403636601.8 \\
+       --to +20 --out traj.txt --rrd run.rrd
+  eskf simulate --config configs/sim_figure8.yaml --duration 30 --out sim_figure8
+  eskf config check configs/euroc.yaml
+
+exit codes: 0 ok, 2 bad input/usage/configuration, 1 internal error (--debug for a traceback)
+"""
+
+EPILOG_PROPAGATE = """\
+times: --from/--to are seconds on the recording's own clock (EuRoC nanoseconds become seconds);
+  "+S" means S seconds after the start (for --to) or after the first sample (for --from).
+start: --from, else the init file's first row, else the stream's first sample.
+initial state: --init FILE (EuRoC ground-truth state CSV, or TUM/OpenVINS pose file: velocity by
+  central difference, biases from the config), interpolated at the start time (slerp attitude);
+  --init-static [S] (roll/pitch from the mean specific force of the first S seconds, gyro bias
+  from the mean rate, the segment must be static); otherwise the config's initial_state.
+outputs (written atomically: nothing is left behind on failure):
+  --format tum    t tx ty tz qx qy qz qw (q = the JPL q_IG numbers = Hamilton body-to-world; evo)
+  --format euroc  EuRoC ground-truth state CSV (ns, p, q w-first, v, b_w, b_a)
+  --format csv    t, q_IG xyzw, p, v, bg, ba and the 1-sigma of the 15 error-state components
+  --covariance    NPZ: t_ns, t, P (N,15,15) or P_diag (N,15), error_state_order theta,bg,v,ba,p
+
+examples:
+  eskf propagate MH_01/imu0.csv --config configs/euroc.yaml --init MH_01/groundtruth_pose.txt \\
+       --from 1403636620 --to +10 --out traj.txt --covariance cov.npz
+  evo_ape tum MH_01/groundtruth_pose.txt traj.txt
+  eskf propagate sensor_data.csv --config configs/xio.yaml --init-static 5 --out xio.txt --every 10
+  eskf propagate test1.bag --config configs/euroc.yaml --topic /imu/data --init-static 1 \\
+       --from +238.6 --to +20 --out bag.txt
+"""
+
+
+class _UsageError(Exception):
+    """Bad combination of command-line options (exit code 2)."""
+
+
+# ---------------------------------------------------------------------------- progress bar
+class ProgressBar:
+    """A minimal progress bar on stderr (disabled when stderr is not a terminal)."""
+
+    def __init__(self, enabled: bool, label: str = "propagating", stream=None):
+        self.stream = stream or sys.stderr
+        self.enabled = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.label = label
+        self._last = 0.0
+        self._shown = False
+        self._t0 = time.perf_counter()
+
+    def update(self, frac: float | None) -> None:
+        if not self.enabled or frac is None:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.1 and frac < 1.0:
+            return
+        self._last = now
+        width = 30
+        k = int(round(max(0.0, min(1.0, frac)) * width))
+        el = now - self._t0
+        eta = f" eta {el / frac - el:5.0f} s" if 0.01 < frac < 1.0 else ""
+        self.stream.write(f"\r{self.label} [{'#' * k}{'.' * (width - k)}] {100 * frac:5.1f}%{eta}   ")
+        self.stream.flush()
+        self._shown = True
+
+    def close(self) -> None:
+        if self._shown:
+            self.stream.write("\r" + " " * 70 + "\r")
+            self.stream.flush()
+            self._shown = False
+
+
+# ---------------------------------------------------------------------------- helpers
+def _parse_time_arg(text: str, base_ns: int | None, what: str) -> int:
+    """Seconds (absolute, or ``+S`` relative to ``base_ns``) to integer ns, exactly."""
+    from eskf.io._common import parse_time_ns
+
+    text = text.strip()
+    rel = text.startswith("+")
+    try:
+        ns = parse_time_ns(text[1:] if rel else text, "s")
+    except ValueError:
+        raise _UsageError(f"{what} {text!r}: expected seconds, e.g. 1403636600.5 or +10") from None
+    if rel:
+        if base_ns is None:
+            raise _UsageError(f"{what} {text!r}: relative time needs a start time")
+        ns += base_ns
+    return ns
+
+
+def _input_kwargs(cfg, args) -> dict:
+    """Reader options: the config's ``input`` section overridden by command-line flags."""
+    i = cfg.input if cfg is not None else None
+    kw = {
+        "format": getattr(args, "input_format", None) or (i.format if i else "auto"),
+        "columns": i.columns if i else None,
+        "time_unit": i.time_unit if i else None,
+        "gyro_unit": i.gyro_unit if i else "rad/s",
+        "accel_unit": i.accel_unit if i else "m/s^2",
+        "delimiter": i.delimiter if i else None,
+        "topic": i.topic if i else None,
+    }
+    if i is not None and i.format in ("auto", "euroc", "rosbag", "broad") and i.columns is None:
+        kw["time_unit"] = None
+    if getattr(args, "columns", None):
+        kw["columns"] = [c.strip() for c in args.columns.split(",")]
+        if len(kw["columns"]) != 7:
+            raise _UsageError("--columns: expected 7 comma-separated names or indices (t,wx,wy,wz,ax,ay,az)")
+    for flag in ("time_unit", "gyro_unit", "accel_unit", "delimiter", "topic"):
+        v = getattr(args, flag, None)
+        if v is not None:
+            kw[flag] = v
+    return kw
+
+
+def _open_stream(path, cfg, args, strict: bool):
+    from eskf.io import detect_format, open_imu
+
+    kw = _input_kwargs(cfg, args)
+    fmt = kw.pop("format")
+    if fmt == "auto":
+        fmt = detect_format(path)
+    stream = open_imu(path, fmt, strict=strict, **kw)
+    return stream, fmt, kw.get("time_unit") or ("ns" if fmt == "euroc" else "s")
+
+
+def _first_sample_ns(stream) -> int:
+    for ch in stream.chunks(16):
+        if len(ch):
+            return int(ch.t_ns[0])
+    from eskf.errors import InputError
+
+    raise InputError("no IMU samples", file=stream.path)
+
+
+def _read_times(path) -> object:
+    """Output times from a file: first field of every non-comment row.
+
+    Integers with more than 12 digits are nanoseconds (EuRoC), anything else is seconds (TUM).
+    """
+    import numpy as np
+
+    from eskf.errors import InputError
+    from eskf.io._common import parse_time_ns
+
+    out = []
+    try:
+        fh = open(path, encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise InputError("file not found; expected a file of output time stamps", file=path) from None
+    with fh:
+        for lineno, text in enumerate(fh, start=1):
+            text = text.strip()
+            if not text or text.startswith("#"):
+                continue
+            tok = text.replace(",", " ").split()[0]
+            try:
+                unit = "ns" if tok.isdigit() and len(tok) > 12 else "s"
+                out.append(parse_time_ns(tok, unit))
+            except ValueError as exc:
+                raise InputError(str(exc), file=path, line=lineno, column=1) from None
+    if not out:
+        raise InputError("no time stamps; expected one per row (s, or integer ns)", file=path)
+    return np.array(out, dtype=np.int64)
+
+
+def _format_seconds(ns: int) -> str:
+    from eskf.io._common import ns_to_seconds_str
+
+    return ns_to_seconds_str(ns, 6)
+
+
+# ---------------------------------------------------------------------------- commands
+def cmd_info(args) -> int:
+    from eskf.config import load_config
+    from eskf.io.diagnostics import format_info, stream_info
+
+    cfg = load_config(args.config) if args.config else None
+    stream, fmt, _ = _open_stream(args.imu_file, cfg, args, strict=False)
+    info = stream_info(stream, fmt=fmt)
+    if info.n_samples == 0:
+        from eskf.errors import InputError
+
+        raise InputError("no IMU samples; expected data rows", file=args.imu_file)
+    print(format_info(info))
+    return 0
+
+
+def cmd_config_check(args) -> int:
+    from eskf.config import config_to_yaml, load_config
+    from eskf.errors import ConfigError
+
+    cfg = load_config(args.config)
+    try:
+        prop = cfg.propagator()
+    except ValueError as exc:  # core constructor rejected a value
+        raise ConfigError("<config>", str(exc), file=args.config) from None
+    print(f"# {args.config}: OK ({prop!r})")
+    print(config_to_yaml(cfg), end="")
+    return 0
+
+
+def _initial_state(args, cfg, stream, t0_ns, time_unit):
+    """Return (NominalState, source description, truth trajectory or None)."""
+    import numpy as np
+
+    from eskf.errors import InputError
+    from eskf.io._common import concat_chunks
+    from eskf.io.initial_state import interpolate_state, read_pose_or_state, static_alignment
+    from eskf.io.validate import validate_chunks
+    from eskf.state import NominalState
+
+    ic = cfg.initial_state
+    bg = np.array(ic.gyro_bias, float)
+    ba = np.array(ic.accel_bias, float)
+    truth = None
+    if args.init:
+        traj = read_pose_or_state(args.init)
+        truth = traj
+        ini = interpolate_state(traj, t0_ns)
+        v = ini.v_G if ic.velocity is None else np.array(ic.velocity, float)
+        st = NominalState(
+            q=ini.q_IG,
+            bg=ini.bg if ini.bg is not None else bg,
+            v=v,
+            ba=ini.ba if ini.ba is not None else ba,
+            p=ini.p_G,
+            t=0.0,
+        )
+        return st, ini.source, truth
+    if args.init_static is not None:
+        secs = float(args.init_static)
+        if not secs > 0:
+            raise _UsageError("--init-static: expected a positive number of seconds")
+        end = t0_ns + int(round(secs * 1e9))
+        parts = []
+        got_end = False
+        chunks = validate_chunks(stream.chunks(8192), stream.path, duplicates=cfg.propagation.duplicates, time_unit=time_unit)
+        for ch in chunks:
+            sel = (ch.t_ns >= t0_ns) & (ch.t_ns <= end)
+            if sel.any():
+                parts.append(ch.slice(sel))
+            if ch.t_ns[-1] >= end:
+                got_end = True
+                break
+        seg = concat_chunks(parts)
+        if not got_end:
+            raise InputError(
+                f"--init-static {secs:g}: the stream ends before {_format_seconds(end)} s; "
+                "expected a static segment inside the stream",
+                file=stream.path,
+            )
+        g = cfg.frame().gravity_at(np.zeros(3)) if cfg.model.frame == "local" else np.array([0, 0, -9.81])
+        q, bg_est, stats = static_alignment(
+            seg,
+            g,
+            max_gyro_std=ic.static_max_gyro_std,
+            max_accel_std=ic.static_max_accel_std,
+            path=stream.path,
+            ba=ba,
+        )
+        st = NominalState(q=q, bg=bg_est, v=np.zeros(3), ba=ba, p=np.array(ic.position, float), t=0.0)
+        src = (
+            f"static alignment over {stats.n} samples ({stats.duration_s:.2f} s; gyro std "
+            f"{stats.gyro_std.max():.2g} rad/s, accel std {stats.accel_std.max():.2g} m/s^2)"
+        )
+        return st, src, None
+    from eskf.quaternion import quat_normalize
+
+    v = np.zeros(3) if ic.velocity is None else np.array(ic.velocity, float)
+    st = NominalState(
+        q=quat_normalize(np.array(ic.attitude, float)), bg=bg, v=v, ba=ba, p=np.array(ic.position, float), t=0.0
+    )
+    return st, "configuration initial_state", None
+
+
+def cmd_propagate(args) -> int:
+    import numpy as np
+
+    from eskf.config import load_config
+    from eskf.errors import ConfigError, InputError
+    from eskf.io._atomic import AtomicOutputs, check_outputs_distinct
+    from eskf.io._text import summarize_junk
+    from eskf.io.pipeline import propagate_stream
+    from eskf.io.validate import StreamCounters, validate_chunks
+    from eskf.io.writers import CovarianceWriter, TrajectoryWriter
+
+    if args.init and args.init_static is not None:
+        raise _UsageError("--init and --init-static are mutually exclusive")
+    if args.every < 1:
+        raise _UsageError("--every: expected a positive integer")
+    if args.spawn is False and args.rrd is None:
+        log_traj = None
+    else:
+        try:
+            from eskf.viz.rerun_logger import log_trajectory as log_traj
+        except ImportError as exc:
+            raise InputError(f"--rrd/--spawn need eskf.viz.rerun_logger and rerun-sdk ({exc})") from None
+
+    inputs = [args.imu_file, args.config, args.init, args.at, args.truth]
+    check_outputs_distinct([args.out, args.covariance, args.rrd], inputs)
+    for p in inputs:
+        if p is not None and not os.path.exists(p):
+            raise InputError("file not found", file=p)
+
+    cfg = load_config(args.config)
+    try:
+        prop = cfg.propagator()
+    except ValueError as exc:
+        raise ConfigError("<config>", str(exc), file=args.config) from None
+    stream, fmt, time_unit = _open_stream(args.imu_file, cfg, args, strict=True)
+
+    first_ns = None
+    if args.t_from is not None:
+        if args.t_from.startswith("+"):
+            first_ns = _first_sample_ns(stream)
+        t0_ns = _parse_time_arg(args.t_from, first_ns, "--from")
+    elif args.init:
+        from eskf.io.initial_state import read_pose_or_state
+
+        t0_ns = int(read_pose_or_state(args.init).t_ns[0])
+    else:
+        t0_ns = first_ns = _first_sample_ns(stream)
+    t1_ns = _parse_time_arg(args.to, t0_ns, "--to") if args.to is not None else None
+    if t1_ns is not None and t1_ns <= t0_ns:
+        raise _UsageError(
+            f"--to {_format_seconds(t1_ns)} s is not after the start {_format_seconds(t0_ns)} s"
+        )
+    if first_ns is None:
+        first_ns = _first_sample_ns(stream)
+    if t0_ns < first_ns:
+        raise InputError(
+            f"start time {_format_seconds(t0_ns)} s is before the first IMU sample "
+            f"({_format_seconds(first_ns)} s); expected a start inside the stream",
+            file=stream.path,
+        )
+
+    state0, init_src, truth = _initial_state(args, cfg, stream, t0_ns, time_unit)
+    if args.truth:
+        from eskf.io.initial_state import read_pose_or_state
+
+        truth = read_pose_or_state(args.truth)
+    P0 = cfg.initial_covariance()
+    at_ns = _read_times(args.at) if args.at else None
+
+    quiet = args.quiet
+    if not quiet:
+        print(f"eskf: {fmt} stream {stream.path}; initial state from {init_src}", file=sys.stderr)
+
+    keep = log_traj is not None
+    kept: list = []
+    bar = ProgressBar(enabled=not quiet)
+    counters = StreamCounters()
+    with AtomicOutputs() as outs:
+        fh = outs.open(args.out, "w", encoding="utf-8", newline="\n")
+        writer = TrajectoryWriter(fh, args.format)
+        cov = CovarianceWriter(outs.path(args.covariance), kind=args.covariance_kind) if args.covariance else None
+        rrd_tmp = outs.path(args.rrd) if args.rrd else None
+        try:
+
+            def on_output(batch):
+                writer.write(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.bg, batch.ba, batch.P_diag)
+                if cov is not None:
+                    cov.write(batch.t_ns, batch.P if args.covariance_kind == "full" else batch.P_diag)
+                if keep:
+                    kept.append(batch)
+
+            chunks = validate_chunks(
+                stream.chunks(65536),
+                stream.path,
+                duplicates=cfg.propagation.duplicates,
+                gap_threshold_s=cfg.gap_threshold_s(),
+                gap_policy=cfg.propagation.gap_policy,
+                time_unit=time_unit,
+                counters=counters,
+            )
+            with _single_thread_blas():
+                summ = propagate_stream(
+                    prop,
+                    state0,
+                    P0,
+                    chunks,
+                    t0_ns,
+                    t1_ns,
+                    every=args.every,
+                    at_ns=at_ns,
+                    covariance=args.covariance_kind if args.covariance else "diag",
+                    on_output=on_output,
+                    progress=lambda f: bar.update(f if f is not None else stream.progress),
+                    path=stream.path,
+                )
+            bar.close()
+            if cov is not None:
+                cov.close()
+            if writer.n_rows == 0:
+                raise InputError("no output rows (no --at time inside the propagated span)", file=args.at)
+            if keep:
+                from eskf.io.pipeline import OutputBatch
+
+                allb = OutputBatch(*[np.concatenate([getattr(b, f) for b in kept]) for f in ("t_ns", "q_IG", "p_G", "v_G", "bg", "ba", "P_diag")])
+                tr = None
+                if truth is not None:
+                    tr = {"t_ns": truth.t_ns, "q_IG": truth.q_IG, "p_G": truth.p_G}
+                    if truth.v_G is not None:
+                        tr["v_G"] = truth.v_G
+                log_traj(
+                    str(rrd_tmp) if rrd_tmp is not None else None,
+                    allb.t_ns,
+                    allb.q_IG,
+                    allb.p_G,
+                    allb.v_G,
+                    allb.bg,
+                    allb.ba,
+                    allb.P_diag,
+                    truth=tr,
+                    spawn=args.spawn,
+                )
+        except BaseException:
+            bar.close()
+            if cov is not None and not cov.closed:
+                cov.abort()
+            raise
+
+    if not quiet:
+        P = summ.final_P
+        sig_p = np.sqrt(np.maximum(np.diag(P)[12:15], 0))
+        sig_th = np.degrees(np.sqrt(np.maximum(np.diag(P)[0:3], 0)))
+        skipped = summ.n_before + summ.n_after + counters.n_duplicates_dropped
+        lines = [
+            f"eskf: wrote {writer.n_rows} {args.format} rows to {args.out}"
+            + (f" and covariances to {args.covariance}" if args.covariance else "")
+            + (f" and {args.rrd}" if args.rrd else ""),
+            f"eskf: samples used {summ.n_used}, skipped {skipped} (before start {summ.n_before}, "
+            f"after end {summ.n_after}, duplicates {counters.n_duplicates_dropped}); "
+            f"{summarize_junk(stream.junk)}; gaps {counters.n_gaps + summ.n_gaps}",
+            f"eskf: span {_format_seconds(summ.t0_ns)} .. {_format_seconds(summ.t_end_ns)} s "
+            f"({(summ.t_end_ns - summ.t0_ns) * 1e-9:.3f} s)",
+            f"eskf: final 1-sigma position [{', '.join(f'{x:.4g}' for x in sig_p)}] m, "
+            f"attitude [{', '.join(f'{x:.4g}' for x in sig_th)}] deg",
+        ]
+        if truth is not None and truth.p_G is not None:
+            err = _final_error(truth, summ)
+            if err is not None:
+                lines.append(f"eskf: final position error vs truth {err:.4g} m")
+        lines.append(f"eskf: wall time {summ.wall_s:.2f} s")
+        print("\n".join(lines), file=sys.stderr)
+    return 0
+
+
+def _final_error(truth, summ):
+    import numpy as np
+
+    t = summ.t_end_ns
+    if t < truth.t_ns[0] or t > truth.t_ns[-1]:
+        return None
+    p = np.array([np.interp(t, truth.t_ns, truth.p_G[:, i]) for i in range(3)])
+    return float(np.linalg.norm(p - summ.final_state.p))
+
+
+class _single_thread_blas:
+    """Limit BLAS to one thread while propagating (small matrices; threads only add overhead)."""
+
+    def __enter__(self):
+        try:
+            from threadpoolctl import threadpool_limits
+
+            self._ctl = threadpool_limits(limits=1)
+        except Exception:  # pragma: no cover - optional
+            self._ctl = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._ctl is not None:
+            self._ctl.unregister() if hasattr(self._ctl, "unregister") else self._ctl.restore_original_limits()
+        return False
+
+
+TRAJECTORY_KINDS = ("figure8", "circle", "static", "rotation")
+
+
+def cmd_simulate(args) -> int:
+    import shutil
+    import tempfile
+
+    import numpy as np
+
+    from eskf.config import load_config
+    from eskf.errors import InputError
+    from eskf.io.euroc import EUROC_IMU_HEADER, EUROC_STATE_HEADER
+
+    if not args.duration > 0:
+        raise _UsageError("--duration: expected a positive number of seconds")
+    if not args.rate > 0:
+        raise _UsageError("--rate: expected a positive rate in Hz")
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise InputError("output directory exists; use --force to replace it", file=out)
+    if out.exists() and not out.is_dir():
+        raise InputError("output path exists and is not a directory", file=out)
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.exists():
+        raise InputError(f"parent directory {parent} does not exist", file=out)
+
+    from eskf import simulate as sim
+
+    cfg = load_config(args.config) if args.config else None
+    frame = cfg.frame() if cfg is not None else None
+    if frame is None:
+        from eskf.frames import LocalFrame
+
+        frame = LocalFrame()
+    noise = None if (cfg is None or args.noiseless) else cfg.noise()
+    kinds = {
+        "figure8": lambda: sim.FigureEightTrajectory(),
+        "circle": lambda: sim.CircleTrajectory(),
+        "static": lambda: sim.StaticTrajectory(),
+        "rotation": lambda: sim.ConstantRotationTrajectory(),
+    }
+    traj = kinds[args.trajectory]()
+    ic = cfg.initial_state if cfg is not None else None
+    rec = sim.simulate_imu(
+        traj,
+        frame,
+        rate_hz=args.rate,
+        duration=args.duration,
+        noise=noise,
+        rng=np.random.default_rng(args.seed),
+        bg0=None if ic is None else np.array(ic.gyro_bias),
+        ba0=None if ic is None else np.array(ic.accel_bias),
+        t0=0.0,
+    )
+    t0_ns = _parse_time_arg(args.t0, None, "--t0") if args.t0 else 0
+    t_ns = t0_ns + np.rint(rec.t * 1e9).astype(np.int64)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+    try:
+        with open(tmp / "imu0.csv", "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(EUROC_IMU_HEADER + "\n")
+            for k in range(t_ns.size):
+                w, a = rec.omega_m[k], rec.accel_m[k]
+                fh.write(
+                    f"{int(t_ns[k])},{w[0]:.12g},{w[1]:.12g},{w[2]:.12g},{a[0]:.12g},{a[1]:.12g},{a[2]:.12g}\n"
+                )
+        tr = rec.truth
+        with open(tmp / "groundtruth.csv", "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(EUROC_STATE_HEADER + "\n")
+            for k in range(t_ns.size):
+                vals = np.concatenate([tr.p[k], tr.q[k, [3, 0, 1, 2]], tr.v[k], tr.bg[k], tr.ba[k]])
+                fh.write(f"{int(t_ns[k])}," + ",".join(f"{x:.12g}" for x in vals) + "\n")
+        trash = None
+        if out.exists():
+            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
+            os.replace(out, trash / out.name)
+        os.replace(tmp, out)
+        if trash is not None:
+            shutil.rmtree(trash, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if not args.quiet:
+        print(
+            f"eskf: wrote {t_ns.size} samples ({args.duration:g} s at {args.rate:g} Hz, {args.trajectory}, "
+            f"{'noisy' if noise is not None else 'noiseless'}, seed {args.seed}) to {out}/imu0.csv and "
+            f"{out}/groundtruth.csv",
+            file=sys.stderr,
+        )
+    return 0
+
+
+# ---------------------------------------------------------------------------- parser
+def _add_input_flags(p) -> None:
+    g = p.add_argument_group("input format (override the config's input section)")
+    g.add_argument("--input-format", choices=("auto", "euroc", "csv", "rosbag", "broad"), help="file format (default: auto)")
+    g.add_argument("--columns", help="generic CSV: 7 names or 0-based indices t,wx,wy,wz,ax,ay,az")
+    g.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="generic CSV time unit")
+    g.add_argument("--gyro-unit", choices=("rad/s", "deg/s"), help="generic CSV rate unit")
+    g.add_argument("--accel-unit", choices=("m/s^2", "g"), help="generic CSV acceleration unit")
+    g.add_argument("--delimiter", help="generic CSV separator: ',', '\\t', ';' or whitespace")
+    g.add_argument("--topic", help="ROS bag: sensor_msgs/Imu topic (default: the only one)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``eskf`` argument parser."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks and debug logs")
+    common.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="no progress bar or summary")
+
+    parser = argparse.ArgumentParser(
+        prog="eskf",
+        description="IMU propagation core of an MSCKF-style error-state Kalman filter: propagate "
+        "recorded IMU streams with covariance, inspect recordings, simulate, check configs.",
+        epilog=EPILOG_MAIN,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        parents=[common],
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser(
+        "propagate",
+        parents=[common],
+        help="propagate a recorded IMU stream; write trajectory and covariance",
+        description="Propagate nominal state and error covariance over a recorded IMU stream.",
+        epilog=EPILOG_PROPAGATE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("imu_file", metavar="IMU_FILE", help="EuRoC CSV, generic CSV/TSV, ROS1/ROS2 bag or BROAD .mat")
+    p.add_argument("--config", "-c", required=True, metavar="CONFIG", help="YAML configuration (or a Kalibr imu.yaml)")
+    ini = p.add_mutually_exclusive_group()
+    ini.add_argument("--init", metavar="INIT_FILE", help="EuRoC ground-truth state CSV or TUM pose file")
+    ini.add_argument(
+        "--init-static", nargs="?", const=2.0, type=float, metavar="SECONDS",
+        help="static alignment over the first SECONDS (default 2) from the start",
+    )
+    p.add_argument("--from", dest="t_from", metavar="T0", help="start time [s] on the recording clock ('+S': after the first sample)")
+    p.add_argument("--to", metavar="T1", help="end time [s] on the recording clock ('+S': S seconds after the start)")
+    p.add_argument("--out", "-o", required=True, metavar="TRAJ", help="trajectory output file")
+    p.add_argument("--format", "-f", choices=("tum", "euroc", "csv"), default="tum", help="trajectory format (default tum)")
+    p.add_argument("--covariance", metavar="COV.npz", help="also write time stamps and covariances (NPZ)")
+    p.add_argument("--covariance-kind", choices=("full", "diag"), default="full", help="NPZ content: full 15x15 (default) or diagonal")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--every", type=int, default=1, metavar="N", help="output every N-th sample (default 1)")
+    out.add_argument("--at", metavar="FILE", help="output at the time stamps of FILE (first column; s, or integer ns)")
+    p.add_argument("--rrd", metavar="OUT.rrd", help="write a rerun recording (needs rerun-sdk)")
+    p.add_argument("--spawn", action="store_true", help="open a rerun viewer")
+    p.add_argument("--truth", metavar="FILE", help="ground truth (TUM or EuRoC state CSV) for the summary and rerun")
+    _add_input_flags(p)
+    p.set_defaults(func=cmd_propagate)
+
+    p = sub.add_parser(
+        "info",
+        parents=[common],
+        help="diagnostics of an IMU recording",
+        description="Sample count, duration, rate, gaps, duplicates, non-monotonic stamps, NaN/Inf, "
+        "junk rows, saturation, static segments and a units guess.",
+        epilog="examples:\n  eskf info MH_01/imu0.csv\n  eskf info sensor_data.csv --config configs/xio.yaml\n  eskf info test1.bag --topic /imu/data",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("imu_file", metavar="IMU_FILE")
+    p.add_argument("--config", "-c", metavar="CONFIG", help="configuration whose input section describes the file")
+    _add_input_flags(p)
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser(
+        "simulate",
+        parents=[common],
+        help="write a synthetic EuRoC-format recording and its ground truth",
+        description="Simulate an IMU on an analytic trajectory (eskf.simulate) and write OUT/imu0.csv "
+        "(EuRoC IMU CSV, integer ns) and OUT/groundtruth.csv (EuRoC ground-truth state CSV). "
+        "Noise and frame come from --config (noiseless without one). The directory is written "
+        "atomically.",
+        epilog="examples:\n  eskf simulate --config configs/sim_figure8.yaml --duration 60 --out sim_figure8\n"
+        "  eskf propagate sim_figure8/imu0.csv --config configs/sim_figure8.yaml "
+        "--init sim_figure8/groundtruth.csv --out est.txt",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--trajectory", "-t", choices=TRAJECTORY_KINDS, default="figure8", help="trajectory kind (default figure8)")
+    p.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
+    p.add_argument("--rate", type=float, default=200.0, help="sample rate [Hz] (default 200)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--config", "-c", metavar="CONFIG", help="noise densities, frame, initial biases")
+    p.add_argument("--noiseless", action="store_true", help="ignore the config's noise")
+    p.add_argument("--t0", metavar="SECONDS", help="time of the first sample [s] (default 0)")
+    p.add_argument("--out", "-o", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--force", action="store_true", help="replace an existing output directory")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("config", parents=[common], help="configuration tools")
+    csub = p.add_subparsers(dest="config_command", metavar="SUBCOMMAND")
+    c = csub.add_parser(
+        "check",
+        parents=[common],
+        help="validate a configuration and print it resolved",
+        epilog="example:\n  eskf config check configs/euroc.yaml",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    c.add_argument("config", metavar="CONFIG")
+    c.set_defaults(func=cmd_config_check)
+    p.set_defaults(func=None, _parser=p)
+    return parser
+
+
+def _setup_logging(debug: bool, quiet: bool) -> logging.Handler:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("eskf: %(levelname)s: %(message)s"))
+    logger = logging.getLogger("eskf")
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG if debug else (logging.ERROR if quiet else logging.WARNING))
+    logger.propagate = False
+    return handler
+
+
+def main(argv=None) -> int:
+    """Run the CLI; returns the exit code (0 ok, 2 input/usage error, 1 internal error)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or usage error (2)
+        return int(exc.code) if isinstance(exc.code, int) else 2
+    debug = getattr(args, "debug", False)
+    quiet = getattr(args, "quiet", False)
+    args.debug, args.quiet = debug, quiet
+    if getattr(args, "func", None) is None:
+        (getattr(args, "_parser", None) or parser).print_help(sys.stderr)
+        return 2
+    handler = _setup_logging(debug, quiet)
+    try:
+        from eskf.errors import EskfError
+
+        try:
+            return int(args.func(args) or 0)
+        except _UsageError as exc:
+            print(f"eskf: error: {exc}", file=sys.stderr)
+            return 2
+        except EskfError as exc:
+            if debug:
+                import traceback
+
+                traceback.print_exc()
+            print(f"eskf: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("eskf: interrupted (no output written)", file=sys.stderr)
+            return 130
+        except BrokenPipeError:
+            return 1
+        except Exception as exc:
+            if debug:
+                import traceback
+
+                traceback.print_exc()
+            msg = str(exc).splitlines()[0] if str(exc) else ""
+            print(f"eskf: internal error: {type(exc).__name__}: {msg} (use --debug for a traceback)", file=sys.stderr)
+            return 1
+    finally:
+        logging.getLogger("eskf").removeHandler(handler)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,219 @@
+"""Shared types of the IMU readers: chunks, junk-row records and exact time parsing.
+
+Every reader yields :class:`ImuChunk` objects. Time stamps are carried as integer nanoseconds
+(``t_ns``, exact as written in the file) and, for convenience, as float seconds on the
+recording's own clock (``t_s``). Angular rates are in rad/s and specific forces in m/s² once they
+leave a reader: unit conversions happen in the readers and nowhere else.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from decimal import Decimal, InvalidOperation
+
+import numpy as np
+
+from eskf.errors import InputError
+
+__all__ = [
+    "ImuChunk",
+    "JunkRow",
+    "TIME_UNITS_NS",
+    "STANDARD_GRAVITY",
+    "parse_time_ns",
+    "ns_to_seconds_str",
+    "seconds_to_ns",
+    "concat_chunks",
+    "ImuStream",
+]
+
+log = logging.getLogger(__name__)
+
+#: Nanoseconds per time unit, for every accepted spelling.
+TIME_UNITS_NS: dict[str, int] = {
+    "s": 1_000_000_000,
+    "ms": 1_000_000,
+    "us": 1_000,
+    "µs": 1_000,
+    "ns": 1,
+}
+
+#: Standard gravity [m/s²] used to convert accelerations given in g.
+STANDARD_GRAVITY = 9.80665
+
+_NS_PER_UNIT_DEC = {k: Decimal(v) for k, v in TIME_UNITS_NS.items()}
+
+
+@dataclass(frozen=True)
+class ImuChunk:
+    """A block of consecutive IMU samples.
+
+    Attributes
+    ----------
+    t_ns : numpy.ndarray, shape (n,), int64
+        Time stamps [ns] on the recording's own clock, exactly as written in the source.
+    omega : numpy.ndarray, shape (n, 3), float64
+        Measured angular rate [rad/s] in the IMU frame.
+    accel : numpy.ndarray, shape (n, 3), float64
+        Measured specific force [m/s²] in the IMU frame.
+    line : numpy.ndarray, shape (n,), int64
+        Where each sample came from: 1-based line number in a text file, 1-based message index
+        in a bag, 1-based row index in a ``.mat`` array.
+    """
+
+    t_ns: np.ndarray
+    omega: np.ndarray
+    accel: np.ndarray
+    line: np.ndarray
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """Time stamps [s] as float64, shape (n,) (rounded; use ``t_ns`` for exact values)."""
+        return self.t_ns.astype(np.float64) * 1e-9
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+    def slice(self, sl) -> ImuChunk:
+        """Return the samples selected by ``sl`` (a slice or boolean/index array)."""
+        return ImuChunk(self.t_ns[sl], self.omega[sl], self.accel[sl], self.line[sl])
+
+    @staticmethod
+    def empty() -> ImuChunk:
+        """A chunk with no samples."""
+        return ImuChunk(
+            np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
+        )
+
+
+def concat_chunks(chunks) -> ImuChunk:
+    """Concatenate chunks into one (empty chunk if there are none)."""
+    chunks = [c for c in chunks if len(c)]
+    if not chunks:
+        return ImuChunk.empty()
+    if len(chunks) == 1:
+        return chunks[0]
+    return ImuChunk(
+        np.concatenate([c.t_ns for c in chunks]),
+        np.concatenate([c.omega for c in chunks]),
+        np.concatenate([c.accel for c in chunks]),
+        np.concatenate([c.line for c in chunks]),
+    )
+
+
+@dataclass(frozen=True)
+class JunkRow:
+    """A row that is not a data row (reported, then skipped when it trails the data).
+
+    Attributes
+    ----------
+    line : int
+        1-based line number.
+    reason : str
+        ``"empty"``, ``"missing columns"``, ``"non-numeric"``, ``"extra columns"`` or
+        ``"non-finite"``.
+    text : str
+        The row, truncated to 80 characters.
+    """
+
+    line: int
+    reason: str
+    text: str
+
+
+@dataclass
+class ImuStream:
+    """Base class of the readers: an IMU recording that can be read chunk by chunk.
+
+    Subclasses implement :meth:`chunks`. After (or during) iteration ``junk`` lists the junk rows
+    seen so far and ``progress`` is the fraction of the source consumed (0 … 1).
+    """
+
+    path: str
+    junk: list[JunkRow] = field(default_factory=list)
+    progress: float = 0.0
+    description: str = ""
+
+    def chunks(self, chunk_size: int = 65536) -> Iterator[ImuChunk]:  # pragma: no cover
+        raise NotImplementedError
+
+    def read_all(self) -> ImuChunk:
+        """Read the whole stream into one chunk (convenience for small recordings)."""
+        return concat_chunks(list(self.chunks()))
+
+
+def parse_time_ns(token: str, unit: str = "ns") -> int:
+    """Parse a time stamp written in ``unit`` into exact integer nanoseconds.
+
+    The string is parsed with decimal arithmetic, so ``"1.40363657975856E+018"`` gives exactly
+    ``1403636579758560000`` (float64 would not). Values finer than 1 ns are rounded to the nearest
+    nanosecond, except that for ``unit="ns"`` a fractional part is an error (a seconds value in a
+    nanosecond column is the usual cause).
+
+    Parameters
+    ----------
+    token : str
+        The field as written (integer, decimal or scientific notation).
+    unit : {"s", "ms", "us", "µs", "ns"}
+        Unit of the field.
+
+    Returns
+    -------
+    int
+        Time stamp [ns].
+
+    Raises
+    ------
+    ValueError
+        If the token is not a finite number, or not integral when ``unit == "ns"``.
+    """
+    token = token.strip()
+    if unit == "ns" and token.isdigit():
+        return int(token)
+    try:
+        d = Decimal(token)
+    except InvalidOperation:
+        raise ValueError(f"expected a number, got {token!r}") from None
+    if not d.is_finite():
+        raise ValueError(f"expected a finite time stamp, got {token!r}")
+    d = d * _NS_PER_UNIT_DEC[unit]
+    i = int(d.to_integral_value())
+    if unit == "ns" and d != i:
+        raise ValueError(
+            f"expected integer nanoseconds, got {token!r} (is the time unit really ns? "
+            "it looks like seconds or another unit)"
+        )
+    return i
+
+
+def seconds_to_ns(value) -> int:
+    """Convert seconds (str, int, float or Decimal) to integer nanoseconds, exactly for strings."""
+    if isinstance(value, str):
+        return parse_time_ns(value, "s")
+    if isinstance(value, (int, np.integer)):
+        return int(value) * 1_000_000_000
+    return int((Decimal(repr(float(value))) * 1_000_000_000).to_integral_value())
+
+
+def ns_to_seconds_str(t_ns: int, decimals: int = 9) -> str:
+    """Format integer nanoseconds as seconds with ``decimals`` digits, exactly (no float)."""
+    t_ns = int(t_ns)
+    sign = "-" if t_ns < 0 else ""
+    t_ns = abs(t_ns)
+    s, frac = divmod(t_ns, 1_000_000_000)
+    if decimals <= 0:
+        return f"{sign}{s}"
+    frac_str = f"{frac:09d}"[:decimals].ljust(decimals, "0")
+    return f"{sign}{s}.{frac_str}"
+
+
+def check_unit(unit: str, allowed, what: str, file=None) -> str:
+    """Return ``unit`` if it is one of ``allowed``, else raise :class:`InputError`."""
+    if unit not in allowed:
+        raise InputError(
+            f"unknown {what} unit {unit!r}; expected one of {', '.join(sorted(allowed))}",
+            file=file,
+        )
+    return unit

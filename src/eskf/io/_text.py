@@ -1,0 +1,253 @@
+"""Chunked parser of delimited text IMU files (shared by the EuRoC and generic CSV readers).
+
+Rows are read as bytes so that the fraction of the file consumed is known for progress
+reporting, split on the delimiter, and converted: the time field exactly to integer nanoseconds
+(:func:`eskf.io._common.parse_time_ns`), the six measurement fields to float64 and then to SI
+units with the given scale factors.
+
+Junk policy: a row that is not a data row (empty, non-numeric, missing or extra columns) is held
+back. If a data row follows, the first held-back row is an error (it is inside the data); at the
+end of the file the held-back rows are *trailing junk*: they are recorded in ``stream.junk``,
+logged, and skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterator
+
+import numpy as np
+
+from eskf.errors import InputError
+from eskf.io._common import ImuChunk, ImuStream, JunkRow, parse_time_ns
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DelimitedImuStream", "summarize_junk"]
+
+
+def summarize_junk(junk: list[JunkRow]) -> str:
+    """One-line summary of junk rows, e.g. ``"7 junk rows (lines 36822-36828: 2 empty, ...)"``."""
+    if not junk:
+        return "no junk rows"
+    lines = [j.line for j in junk]
+    counts: dict[str, int] = {}
+    for j in junk:
+        counts[j.reason] = counts.get(j.reason, 0) + 1
+    kinds = ", ".join(f"{n} {k}" for k, n in counts.items())
+    contiguous = lines == list(range(lines[0], lines[0] + len(lines)))
+    if contiguous and len(lines) > 1:
+        where = f"lines {lines[0]}-{lines[-1]}"
+    elif len(lines) <= 8:
+        where = "line" + ("s " if len(lines) > 1 else " ") + ", ".join(map(str, lines))
+    else:
+        where = "lines " + ", ".join(map(str, lines[:8])) + ", ..."
+    return f"{len(junk)} junk row{'s' if len(junk) != 1 else ''} ({where}: {kinds})"
+
+
+class DelimitedImuStream(ImuStream):
+    """IMU samples from a delimited text file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    columns : sequence of 7 int
+        0-based field indices of ``t, ωx, ωy, ωz, ax, ay, az``.
+    n_fields : int or None
+        Exact number of fields a data row must have (None: at least ``max(columns) + 1``).
+    header_lines : int
+        Number of leading lines to skip (header and comments).
+    delimiter : str or None
+        Field separator; None splits on runs of whitespace.
+    time_unit : {"s", "ms", "us", "ns"}
+        Unit of the time field.
+    gyro_scale, accel_scale : float
+        Factors converting the file's rate and acceleration units to rad/s and m/s².
+    strict : bool
+        If True, non-finite values are errors and junk inside the data raises
+        :class:`~eskf.errors.InputError`; if False (diagnostics), every junk row is collected in
+        ``junk`` and non-finite values are passed through.
+    comment : str or None
+        Lines starting with this prefix (after the header) are skipped silently.
+    """
+
+    def __init__(
+        self,
+        path,
+        columns,
+        n_fields=None,
+        header_lines: int = 1,
+        delimiter: str | None = ",",
+        time_unit: str = "ns",
+        gyro_scale: float = 1.0,
+        accel_scale: float = 1.0,
+        strict: bool = True,
+        comment: str | None = "#",
+        description: str = "",
+    ):
+        super().__init__(path=os.fspath(path), description=description)
+        self.columns = [int(c) for c in columns]
+        if len(self.columns) != 7:
+            raise ValueError("columns must hold 7 indices (t, wx, wy, wz, ax, ay, az)")
+        self.n_fields = n_fields
+        self.header_lines = int(header_lines)
+        self.delimiter = delimiter
+        self.time_unit = time_unit
+        self.gyro_scale = float(gyro_scale)
+        self.accel_scale = float(accel_scale)
+        self.strict = strict
+        self.comment = comment
+        self.n_rows = 0
+
+    # ------------------------------------------------------------------
+    def _classify(self, text: str, fields: list[str]) -> tuple[str, int | None, str]:
+        """Return (reason, 1-based column or None, message) for a row that failed to parse."""
+        if not text.strip() or all(not f.strip() for f in fields):
+            return "empty", None, "empty row; expected a data row"
+        need = self.n_fields if self.n_fields is not None else max(self.columns) + 1
+        if len(fields) < need:
+            return (
+                "missing columns",
+                len(fields) + 1,
+                f"row has {len(fields)} fields; expected {need}",
+            )
+        if self.n_fields is not None and len(fields) > self.n_fields:
+            return (
+                "extra columns",
+                self.n_fields + 1,
+                f"row has {len(fields)} fields; expected {self.n_fields}",
+            )
+        for ci in self.columns:
+            if not fields[ci].strip():
+                return "missing columns", ci + 1, "empty field; expected a number"
+        for k, ci in enumerate(self.columns):
+            tok = fields[ci].strip()
+            try:
+                if k == 0:
+                    parse_time_ns(tok, self.time_unit)
+                else:
+                    float(tok)
+            except ValueError as exc:
+                if k == 0:
+                    return "non-numeric", ci + 1, f"time stamp: {exc}"
+                return "non-numeric", ci + 1, f"expected a number, got {tok[:40]!r}"
+        return "non-numeric", None, "unparseable row"  # pragma: no cover
+
+    def chunks(self, chunk_size: int = 65536) -> Iterator[ImuChunk]:
+        """Yield :class:`~eskf.io.ImuChunk` blocks of up to ``chunk_size`` samples."""
+        path = self.path
+        try:
+            size = os.path.getsize(path)
+            fh = open(path, "rb")
+        except FileNotFoundError:
+            raise InputError("file not found; expected an IMU recording", file=path) from None
+        except IsADirectoryError:
+            raise InputError("is a directory; expected an IMU file", file=path) from None
+        except OSError as exc:
+            raise InputError(f"cannot open: {exc.strerror}", file=path) from None
+        self.junk = []
+        delim = self.delimiter
+        cols = self.columns
+        ti = cols[0]
+        vi = cols[1:]
+        nf = self.n_fields
+        need = nf if nf is not None else max(cols) + 1
+        unit = self.time_unit
+        fast_int = unit == "ns"
+        comment = self.comment.encode() if self.comment else None
+        pending: list[tuple[JunkRow, InputError]] = []
+        t_buf: list[int] = []
+        v_buf: list[list[float]] = []
+        l_buf: list[int] = []
+        consumed = 0
+        n_rows = 0
+        with fh:
+            lineno = 0
+            for raw in fh:
+                lineno += 1
+                consumed += len(raw)
+                if lineno <= self.header_lines:
+                    continue
+                if comment is not None and raw.startswith(comment):
+                    continue
+                text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+                fields = text.split(delim)
+                try:
+                    if len(fields) < need or (nf is not None and len(fields) != nf):
+                        raise ValueError
+                    tok = fields[ti]
+                    t = int(tok) if (fast_int and tok.isdigit()) else parse_time_ns(tok, unit)
+                    vals = [float(fields[i]) for i in vi]
+                except (ValueError, IndexError):
+                    reason, col, msg = self._classify(text, fields)
+                    jr = JunkRow(lineno, reason, text[:80])
+                    if self.strict:
+                        pending.append((jr, InputError(msg, file=path, line=lineno, column=col)))
+                    else:
+                        self.junk.append(jr)
+                    continue
+                if pending:
+                    raise pending[0][1]
+                t_buf.append(t)
+                v_buf.append(vals)
+                l_buf.append(lineno)
+                if len(t_buf) >= chunk_size:
+                    n_rows += len(t_buf)
+                    self.progress = consumed / size if size else 1.0
+                    yield self._make_chunk(t_buf, v_buf, l_buf)
+                    t_buf, v_buf, l_buf = [], [], []
+        self.junk.extend(jr for jr, _ in pending)
+        if t_buf:
+            n_rows += len(t_buf)
+            self.progress = 1.0
+            yield self._make_chunk(t_buf, v_buf, l_buf)
+        self.progress = 1.0
+        self.n_rows = n_rows
+        if n_rows == 0:
+            if lineno == 0:
+                raise InputError("file is empty; expected a header and data rows", file=path)
+            if lineno <= self.header_lines or not self.junk:
+                raise InputError("no data rows (header only); expected IMU samples", file=path)
+            raise InputError(
+                f"no valid data rows; {summarize_junk(self.junk)}", file=path, line=self.junk[0].line
+            )
+        if self.junk and self.strict:
+            log.warning("%s: skipped trailing %s", path, summarize_junk(self.junk))
+
+    def _make_chunk(self, t_buf, v_buf, l_buf) -> ImuChunk:
+        t_ns = np.array(t_buf, dtype=np.int64)
+        vals = np.array(v_buf, dtype=np.float64).reshape(-1, 6)
+        line = np.array(l_buf, dtype=np.int64)
+        if self.strict:
+            bad = ~np.isfinite(vals)
+            if bad.any():
+                r, c = np.argwhere(bad)[0]
+                raise InputError(
+                    f"non-finite value {vals[r, c]!r}; expected a finite number",
+                    file=self.path,
+                    line=int(line[r]),
+                    column=self.columns[1 + c] + 1,
+                )
+        omega = vals[:, :3] * self.gyro_scale if self.gyro_scale != 1.0 else vals[:, :3].copy()
+        accel = vals[:, 3:] * self.accel_scale if self.accel_scale != 1.0 else vals[:, 3:].copy()
+        return ImuChunk(t_ns, omega, accel, line)
+
+
+def make_unit_scales(gyro_unit: str, accel_unit: str, file=None, g: float | None = None):
+    """Return (gyro_scale, accel_scale) converting ``gyro_unit``/``accel_unit`` to rad/s, m/s²."""
+    from eskf.io._common import STANDARD_GRAVITY
+
+    gyro = {"rad/s": 1.0, "deg/s": np.pi / 180.0}
+    accel = {"m/s^2": 1.0, "m/s2": 1.0, "m/s²": 1.0, "g": STANDARD_GRAVITY if g is None else g}
+    if gyro_unit not in gyro:
+        raise InputError(
+            f"unknown gyroscope unit {gyro_unit!r}; expected one of rad/s, deg/s", file=file
+        )
+    if accel_unit not in accel:
+        raise InputError(
+            f"unknown accelerometer unit {accel_unit!r}; expected one of m/s^2, g", file=file
+        )
+    return gyro[gyro_unit], accel[accel_unit]
+

@@ -1,0 +1,291 @@
+"""Initial states: from a ground-truth/pose file (interpolated) or from static alignment.
+
+Sources
+-------
+* EuRoC ground-truth state CSV (p, q w-first, v, b_w, b_a): every field is used.
+* TUM / OpenVINS pose file (``# timestamp(s) tx ty tz qx qy qz qw``): the velocity is the central
+  difference of the positions, the biases come from the configuration.
+* Static alignment from the first seconds of the IMU stream: roll and pitch from the mean
+  specific force, yaw = 0, gyroscope bias = mean rate, zero velocity; the segment must be static.
+
+States between file rows are interpolated: linear in position, velocity and biases, slerp in
+attitude (:func:`eskf.quaternion.quat_slerp`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from eskf.errors import InputError
+from eskf.io._common import ImuChunk, ns_to_seconds_str
+from eskf.io.euroc import StateTrajectory, read_euroc_state
+from eskf.io.tum import read_tum
+
+__all__ = [
+    "InitialState",
+    "read_pose_or_state",
+    "interpolate_state",
+    "static_alignment",
+    "central_difference_velocity",
+]
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """An initial IMU state on the recording clock.
+
+    Attributes
+    ----------
+    t_ns : int
+        Time [ns].
+    q_IG : numpy.ndarray, shape (4,)
+        JPL attitude (x, y, z, w).
+    p_G, v_G : numpy.ndarray, shape (3,)
+        Position [m] and velocity [m/s] in the world frame.
+    bg, ba : numpy.ndarray, shape (3,) or None
+        Biases [rad/s], [m/s²] if the source provides them (None: take them from the config).
+    source : str
+        Human-readable description.
+    """
+
+    t_ns: int
+    q_IG: np.ndarray
+    p_G: np.ndarray
+    v_G: np.ndarray
+    bg: np.ndarray | None = None
+    ba: np.ndarray | None = None
+    source: str = ""
+
+
+def read_pose_or_state(path) -> StateTrajectory:
+    """Read an initial-state file, detecting EuRoC state CSV (17 fields) or TUM (8 fields).
+
+    Raises
+    ------
+    InputError
+        If the file is missing, empty or neither format.
+    """
+    path = os.fspath(path)
+    try:
+        fh = open(path, encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise InputError("file not found; expected a ground-truth state or TUM pose file", file=path) from None
+    with fh:
+        for lineno, text in enumerate(fh, start=1):  # noqa: B007 - lineno used after the loop
+            text = text.strip()
+            if not text or text.startswith("#"):
+                continue
+            n_comma = len(text.split(","))
+            n_space = len(text.replace(",", " ").split())
+            break
+        else:
+            raise InputError("no data rows; expected a ground-truth state or TUM pose file", file=path)
+    if n_comma == 17:
+        return read_euroc_state(path)
+    if n_space == 8:
+        return read_tum(path)
+    raise InputError(
+        f"row has {n_space} fields; expected 8 (TUM: t tx ty tz qx qy qz qw) or 17 "
+        "(EuRoC ground-truth state CSV)",
+        file=path,
+        line=lineno,
+    )
+
+
+def central_difference_velocity(t_ns: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Velocity [m/s] at every row by central differences (one-sided at both ends).
+
+    Parameters
+    ----------
+    t_ns : numpy.ndarray, shape (N,), int64
+    p : numpy.ndarray, shape (N, 3)
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3)
+    """
+    t = (t_ns - t_ns[0]).astype(np.float64) * 1e-9
+    if t.shape[0] < 2:
+        return np.zeros_like(p)
+    return np.gradient(p, t, axis=0, edge_order=1)
+
+
+def interpolate_state(traj: StateTrajectory, t_ns: int) -> InitialState:
+    """State of ``traj`` at ``t_ns``, interpolated between the bracketing rows.
+
+    Position, velocity and biases are linear in time, attitude is slerped. If ``traj`` has no
+    velocity it is derived from the positions by central differences (evaluated at the two
+    bracketing rows, then interpolated).
+
+    Parameters
+    ----------
+    traj : StateTrajectory
+        Ground truth or poses.
+    t_ns : int
+        Requested time [ns] on the same clock.
+
+    Raises
+    ------
+    InputError
+        If ``t_ns`` lies outside the time span of ``traj``.
+    """
+    from eskf.quaternion import quat_normalize, quat_slerp
+
+    t = traj.t_ns
+    t_ns = int(t_ns)
+    if t_ns < t[0] or t_ns > t[-1]:
+        raise InputError(
+            f"initial time {ns_to_seconds_str(t_ns)} s is outside the file's span "
+            f"[{ns_to_seconds_str(int(t[0]))}, {ns_to_seconds_str(int(t[-1]))}] s",
+            file=traj.path,
+        )
+    k = int(np.searchsorted(t, t_ns, side="right")) - 1
+    k = min(max(k, 0), len(t) - 1)
+    k1 = min(k + 1, len(t) - 1)
+    alpha = 0.0 if k1 == k else (t_ns - int(t[k])) / (int(t[k1]) - int(t[k]))
+    if not np.isfinite(traj.q_IG[k]).all() or not np.isfinite(traj.q_IG[k1]).all():
+        raise InputError(
+            f"no valid attitude at {ns_to_seconds_str(t_ns)} s (NaN rows); pick another time",
+            file=traj.path,
+            line=int(traj.line[k]) if traj.line is not None else None,
+        )
+
+    def lerp(a):
+        return (1.0 - alpha) * a[k] + alpha * a[k1]
+
+    q = quat_normalize(quat_slerp(traj.q_IG[k], traj.q_IG[k1], alpha))
+    p = lerp(traj.p_G) if traj.p_G is not None else np.zeros(3)
+    if not np.isfinite(p).all():
+        p = np.zeros(3)
+    if traj.v_G is not None:
+        v = lerp(traj.v_G)
+        source = "state file"
+    elif traj.p_G is not None:
+        lo, hi = max(k - 1, 0), min(k1 + 1, len(t) - 1)
+        vv = central_difference_velocity(t[lo : hi + 1], traj.p_G[lo : hi + 1])
+        v = (1.0 - alpha) * vv[k - lo] + alpha * vv[k1 - lo]
+        source = "pose file (velocity by central difference)"
+    else:
+        v = np.zeros(3)
+        source = "attitude file"
+    bg = lerp(traj.bg) if traj.bg is not None else None
+    ba = lerp(traj.ba) if traj.ba is not None else None
+    return InitialState(
+        t_ns=t_ns,
+        q_IG=q,
+        p_G=np.asarray(p, float),
+        v_G=np.asarray(v, float),
+        bg=bg,
+        ba=ba,
+        source=f"{source} {traj.path} at {ns_to_seconds_str(t_ns)} s",
+    )
+
+
+@dataclass(frozen=True)
+class StaticStats:
+    """Statistics of a static-alignment segment (1σ per axis, over the segment)."""
+
+    n: int
+    duration_s: float
+    gyro_std: np.ndarray
+    accel_std: np.ndarray
+    accel_mean: np.ndarray
+    gyro_mean: np.ndarray
+
+
+def static_alignment(
+    chunk: ImuChunk,
+    gravity_G,
+    max_gyro_std: float = 0.05,
+    max_accel_std: float = 0.3,
+    path: str = "",
+    ba=None,
+):
+    """Attitude and gyroscope bias from a static segment.
+
+    The mean specific force ``f̄`` (minus the accelerometer bias ``ba`` if given) points along
+    the world "up" ``-g_G/|g_G|`` seen from the IMU, so ``C(q_IG) (-g_G) ∥ f̄`` fixes roll and
+    pitch; yaw is set to zero (it is not observable). The gyroscope bias is the mean rate (the
+    Earth rate, ≤ 7.3e-5 rad/s, is neglected).
+
+    Parameters
+    ----------
+    chunk : ImuChunk
+        The segment's samples (n ≥ 2).
+    gravity_G : array_like, shape (3,)
+        Gravity in the world frame [m/s²], e.g. ``(0, 0, -9.81)``.
+    max_gyro_std : float
+        Largest accepted per-axis standard deviation of the rate [rad/s].
+    max_accel_std : float
+        Largest accepted per-axis standard deviation of the specific force [m/s²].
+    path : str
+        Source file, for messages.
+    ba : array_like, shape (3,), optional
+        Known accelerometer bias [m/s²].
+
+    Returns
+    -------
+    q_IG : numpy.ndarray, shape (4,)
+    bg : numpy.ndarray, shape (3,)
+    stats : StaticStats
+
+    Raises
+    ------
+    InputError
+        If the segment is too short or not static (naming the worst axis and the limit).
+    """
+    from scipy.spatial.transform import Rotation
+
+    from eskf.quaternion import quat_from_scipy, quat_to_rot
+
+    n = len(chunk)
+    if n < 2:
+        raise InputError(
+            f"static alignment needs at least 2 samples, got {n}; use a longer --init-static", file=path or None
+        )
+    w, a = chunk.omega, chunk.accel
+    gs, as_ = w.std(axis=0), a.std(axis=0)
+    dur = (int(chunk.t_ns[-1]) - int(chunk.t_ns[0])) * 1e-9
+    where = (
+        f"samples {ns_to_seconds_str(int(chunk.t_ns[0]), 3)}-{ns_to_seconds_str(int(chunk.t_ns[-1]), 3)} s "
+        f"(lines {int(chunk.line[0])}-{int(chunk.line[-1])})"
+    )
+    if gs.max() > max_gyro_std:
+        raise InputError(
+            f"segment is not static: gyroscope std {gs.max():.3g} rad/s on axis "
+            f"{'xyz'[int(gs.argmax())]} over {where}; expected <= {max_gyro_std:g} rad/s "
+            "(shorten --init-static or use --init FILE)",
+            file=path or None,
+            line=int(chunk.line[0]),
+        )
+    if as_.max() > max_accel_std:
+        raise InputError(
+            f"segment is not static: accelerometer std {as_.max():.3g} m/s^2 on axis "
+            f"{'xyz'[int(as_.argmax())]} over {where}; expected <= {max_accel_std:g} m/s^2 "
+            "(shorten --init-static or use --init FILE)",
+            file=path or None,
+            line=int(chunk.line[0]),
+        )
+    f = a.mean(axis=0) - (np.zeros(3) if ba is None else np.asarray(ba, float))
+    g = np.asarray(gravity_G, dtype=float)
+    up_G = -g / np.linalg.norm(g)
+    f_hat = f / np.linalg.norm(f)
+    roll = np.arctan2(f_hat[1], f_hat[2])
+    pitch = np.arctan2(-f_hat[0], np.hypot(f_hat[1], f_hat[2]))
+    R0 = Rotation.from_euler("ZYX", [0.0, pitch, roll])  # body -> z-up level frame
+    ez = np.array([0.0, 0.0, 1.0])
+    if np.allclose(up_G, ez):
+        R_GI = R0
+    else:
+        R_align, _ = Rotation.align_vectors(up_G[None], ez[None])
+        R_GI = R_align * R0
+    q = quat_from_scipy(R_GI)
+    # sanity: C(q) up_G must be along f_hat
+    err = np.linalg.norm(quat_to_rot(q) @ up_G - f_hat)
+    if err > 1e-6:  # pragma: no cover - numerical safeguard
+        raise RuntimeError(f"static alignment failed (residual {err:.3g})")
+    stats = StaticStats(n, dur, gs, as_, a.mean(axis=0), w.mean(axis=0))
+    return q, w.mean(axis=0), stats
