@@ -275,10 +275,15 @@ def _interpolate_truth(
     Duplicate truth stamps keep their first sample. Returns ``(mask (N,), q (M, 4), p (M, 3),
     v (M, 3) or None)`` with ``M = mask.sum()``.
     """
-    order = np.argsort(truth_t, kind="stable")
-    keep = np.concatenate([[True], np.diff(truth_t[order]) > 0])
-    idx = order[keep]
+    if np.all(np.diff(truth_t) > 0):
+        idx = slice(None)
+    else:
+        order = np.argsort(truth_t, kind="stable")
+        idx = order[np.concatenate([[True], np.diff(truth_t[order]) > 0])]
     tt = truth_t[idx]
+    if tt.shape == t_ns.shape and np.array_equal(tt, t_ns):  # same stamps: no interpolation
+        v = None if truth_v is None else truth_v[idx]
+        return np.ones(t_ns.shape, bool), truth_q[idx], truth_p[idx], v
     mask = (t_ns >= tt[0]) & (t_ns <= tt[-1])
     # float seconds relative to the first truth stamp keep ns resolution over hours
     x = (t_ns[mask] - tt[0]).astype(np.float64)
@@ -479,7 +484,7 @@ class RerunLogger:
     flush_every : int, optional
         Flush the live buffers after this many samples (default 200).
     flush_period_s : float, optional
-        ... or after this span of IMU time [s] (default 0.25).
+        ... or after this span of IMU time [s] (default 1.0).
     axis_length : float, optional
         Length of the pose axes [m] (default 0.3).
     view_coordinates : str, optional
@@ -507,7 +512,7 @@ class RerunLogger:
         geometry_period_s: float = 0.1,
         chunk_points: int = 256,
         flush_every: int = 200,
-        flush_period_s: float = 0.25,
+        flush_period_s: float = 1.0,
         axis_length: float = 0.3,
         view_coordinates: str = "RIGHT_HAND_Z_UP",
     ) -> None:
@@ -894,17 +899,23 @@ class RerunLogger:
             return
         n = len(value) if value is not None else len(var)
         out = np.empty((n, k))
+        center = None
         if value is not None:
-            np.multiply(value, scale, out=out[:, :3])
+            center = out[:, :3]
+            if scale == 1.0:
+                center[...] = value
+            else:
+                np.multiply(value, scale, out=center)
         if var is not None:
             plus, minus = out[:, n_val : n_val + 3], out[:, n_val + 3 :]
             with np.errstate(invalid="ignore"):
                 np.sqrt(var, out=plus)
             plus *= 3.0 * scale
-            np.negative(plus, out=minus)
-            if value is not None:
-                plus += out[:, :3]
-                minus += out[:, :3]
+            if center is None:
+                np.negative(plus, out=minus)
+            else:
+                np.subtract(center, plus, out=minus)
+                plus += center
         if entity not in self._styled:
             names, colors, widths = [], [], []
             parts = ([("", 255, 2.0)] if value is not None else []) + (
