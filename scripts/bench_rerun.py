@@ -1,6 +1,7 @@
 """Time :func:`eskf.viz.rerun_logger.log_trajectory` on a synthetic 1-hour 200 Hz run.
 
-Usage: ``python scripts/bench_rerun.py [--samples N] [--full-P] [--truth] [--repeat R]``.
+Usage: ``python scripts/bench_rerun.py [--samples N] [--full-P] [--truth | --truth-shifted]
+[--repeat R]``.
 Prints the median wall time of writing the ``.rrd`` file (in a temporary directory) and its size.
 """
 
@@ -43,6 +44,11 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=720_000)
     ap.add_argument("--full-P", action="store_true", help="pass (N,15,15) instead of (N,15)")
     ap.add_argument("--truth", action="store_true", help="also log a ground truth and errors")
+    ap.add_argument(
+        "--truth-shifted",
+        action="store_true",
+        help="the truth half a sample off the estimate stamps (interpolated: slerp and lerp)",
+    )
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
 
@@ -53,8 +59,9 @@ def main() -> None:
     t_import = time.perf_counter() - t0
     data = synthetic(args.samples, args.full_P, np.random.default_rng(0))
     truth = None
-    if args.truth:
-        truth = {"t_ns": data["t_ns"], "q_IG": data["q_IG"], "p_G": data["p_G"] + 0.01}
+    if args.truth or args.truth_shifted:
+        shift = 2_500_000 if args.truth_shifted else 0
+        truth = {"t_ns": data["t_ns"] + shift, "q_IG": data["q_IG"], "p_G": data["p_G"] + 0.01}
     times, size = [], 0
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeat):
@@ -75,7 +82,7 @@ def main() -> None:
             size = os.path.getsize(path)
     print(
         f"samples={args.samples} P={'(N,15,15)' if args.full_P else '(N,15)'} "
-        f"truth={args.truth}: median {statistics.median(times):.3f} s "
+        f"truth={'shifted' if args.truth_shifted else args.truth}: median {statistics.median(times):.3f} s "
         f"(runs {', '.join(f'{x:.3f}' for x in times)}), file {size / 2**20:.1f} MiB, "
         f"rerun import {t_import:.2f} s"
     )

@@ -184,7 +184,7 @@ def _split_covariance(P, P_diag, P_pp, n: int) -> tuple[np.ndarray | None, np.nd
             continue
         a = np.asarray(arg, dtype=float)
         if a.ndim == 3 and a.shape[0] == n and a.shape[1] == a.shape[2] and a.shape[1] >= 15:
-            diag = np.einsum("nii->ni", a[:, :15, :15])
+            diag = np.ascontiguousarray(np.einsum("nii->ni", a[:, :15, :15]))  # one gather
             pp = a[:, _P, _P]
         elif a.ndim == 2 and a.shape[0] == n and a.shape[1] >= 15:
             diag = a[:, :15]
