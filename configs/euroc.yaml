@@ -33,4 +33,4 @@ initial_state:
   static_max_gyro_std: 0.05    # [rad/s]
   static_max_accel_std: 0.3    # [m/s^2]
 input:
-  format: euroc
+  format: auto               # EuRoC CSV detected from its header; bags and .mat by name

@@ -23,4 +23,4 @@ initial_state:
   accel_bias: [0.0, 0.0, 0.0]
   sigma: {theta: 0.001, bg: 1.0e-4, v: 0.001, ba: 1.0e-3, p: 0.001}
 input:
-  format: euroc
+  format: auto               # EuRoC CSV detected from its header; bags and .mat by name

@@ -574,6 +574,11 @@ def cmd_simulate(args) -> int:
         if out.exists():
             trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
             os.replace(out, trash / out.name)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o777 & ~mask)
+        for f in tmp.iterdir():
+            os.chmod(f, 0o666 & ~mask)
         os.replace(tmp, out)
         if trash is not None:
             shutil.rmtree(trash, ignore_errors=True)

@@ -210,8 +210,12 @@ class DelimitedImuStream(ImuStream):
                 raise InputError("file is empty; expected a header and data rows", file=path)
             if lineno <= self.header_lines or not self.junk:
                 raise InputError("no data rows (header only); expected IMU samples", file=path)
+            first = f"; first: {pending[0][1].message}" if pending else ""
             raise InputError(
-                f"no valid data rows; {summarize_junk(self.junk)}", file=path, line=self.junk[0].line
+                f"no valid data rows ({summarize_junk(self.junk)}){first}",
+                file=path,
+                line=self.junk[0].line,
+                column=pending[0][1].column if pending else None,
             )
         if self.junk and self.strict:
             log.warning("%s: skipped trailing %s", path, summarize_junk(self.junk))

@@ -155,7 +155,7 @@ def propagate_stream(
         at_ptr = 0
     node_count = 0
     emitted_start = False
-    carry: ImuChunk | None = None
+    carry: ImuChunk | None = None  # set once the start is inside the stream
     done = False
     last_sample_ns: int | None = None
     span = None if t1_ns is None else max(1, int(t1_ns) - epoch)
@@ -177,10 +177,11 @@ def propagate_stream(
             Pm[None, :15, :15].copy() if covariance == "full" else None,
         )
 
-    def run_block(blk: ImuChunk, t_end_ns: int):
+    def run_block(blk: ImuChunk, t_end_ns: int, final: bool = False):
         nonlocal state, P, node_count, at_ptr
         t_rel = _rel(blk.t_ns, epoch)
         t_end = (t_end_ns - epoch) * 1e-9
+        summ.n_used += int(((t_rel > state.t) & (blk.t_ns <= t_end_ns)).sum())
         try:
             if at_ns is None:
                 res = propagator.propagate(
@@ -190,7 +191,7 @@ def propagate_stream(
                 idx = np.arange(1, h.t.shape[0])
                 gidx = node_count + idx
                 sel = idx[(gidx % every) == 0]
-                if done and (h.t.shape[0] - 1) not in sel:
+                if final and (h.t.shape[0] - 1) not in sel:
                     sel = np.append(sel, h.t.shape[0] - 1)
                 node_count += h.t.shape[0] - 1
                 if sel.size:
@@ -215,8 +216,8 @@ def propagate_stream(
                 for tg in targets + [t_end_ns]:
                     tg_rel = (tg - epoch) * 1e-9
                     if tg_rel > state.t:
-                        lo = max(int(np.searchsorted(t_rel, state.t, side="right")) - 1, 0)
-                        hi = min(int(np.searchsorted(t_rel, tg_rel, side="left")) + 1, t_rel.size)
+                        lo = max(int(np.searchsorted(t_rel, state.t, side="right")) - 2, 0)
+                        hi = min(int(np.searchsorted(t_rel, tg_rel, side="left")) + 2, t_rel.size)
                         res = propagator.propagate(
                             state, P, t_rel[lo:hi], blk.omega[lo:hi], blk.accel[lo:hi], t_end=tg_rel
                         )
@@ -231,7 +232,11 @@ def propagate_stream(
         if progress is not None:
             progress(None if span is None else min(1.0, (t_end_ns - epoch) / span))
 
+    # Context kept around every propagator call so that the interpolation of the inputs (the
+    # propagator's sample model is cubic through j-1 … j+2 by default) sees the same neighbours
+    # as one call over the whole stream: two samples at/before the state time, one after t_end.
     pending: list[ImuChunk] = []
+    buf: ImuChunk | None = None
     for ch in chunks:
         if done:
             summ.n_after += len(ch)
@@ -239,9 +244,8 @@ def propagate_stream(
         if not len(ch):
             continue
         last_sample_ns = int(ch.t_ns[-1])
-        if carry is None:
-            # before the start: keep only the last sample at or before t0
-            k = int(np.searchsorted(ch.t_ns, epoch, side="right"))
+        if buf is None:
+            k = int(np.searchsorted(ch.t_ns, epoch, side="right"))  # samples <= t0
             if k == 0 and not pending:
                 raise InputError(
                     f"start time {ns_to_seconds_str(epoch)} s is before the first IMU sample "
@@ -249,45 +253,48 @@ def propagate_stream(
                     file=path or None,
                     line=int(ch.line[0]),
                 )
+            pre = concat_chunks(pending + [ch.slice(slice(0, k))])
             if k == len(ch):
-                summ.n_before += len(pending) + len(ch) - 1
-                pending = [ch.slice(slice(-1, None))]
+                keep_n = min(2, len(pre))
+                summ.n_before += len(pre) - keep_n
+                pending = [pre.slice(slice(len(pre) - keep_n, None))]
                 continue
-            if k > 0:
-                summ.n_before += len(pending) + k - 1
-                ch = ch.slice(slice(k - 1, None))
-            elif pending:
-                ch = concat_chunks(pending + [ch])
+            keep_n = min(2, len(pre))
+            summ.n_before += len(pre) - keep_n
+            buf = concat_chunks([pre.slice(slice(len(pre) - keep_n, None)), ch.slice(slice(k, None))])
             pending = []
-            carry = ch.slice(slice(0, 1))
+            summ.n_used += 1
+            carry = buf
             if not emitted_start:
                 if at_ns is None or (at_ns.size and at_ns[0] == epoch):
                     if at_ns is not None:
                         at_ptr += 1
-                    st0 = state
-                    emit_state(st0, P, epoch)
+                    emit_state(state, P, epoch)
                 emitted_start = True
-            ch = ch.slice(slice(1, None))
+        else:
+            buf = concat_chunks([buf, ch])
         if t1_ns is not None:
-            k = int(np.searchsorted(ch.t_ns, t1_ns, side="left"))
-            if k < len(ch):
-                summ.n_after += len(ch) - k - 1
-                ch = ch.slice(slice(0, k + 1))
+            k = int(np.searchsorted(buf.t_ns, t1_ns, side="left"))  # first sample >= t1
+            if k + 1 < len(buf):
+                summ.n_after += len(buf) - (k + 2)
+                buf = buf.slice(slice(0, k + 2))
                 done = True
-        # process in blocks, each starting with the carried sample
-        start = 0
-        n = len(ch)
-        while start < n:
-            stop = min(n, start + block)
-            blk = concat_chunks([carry, ch.slice(slice(start, stop))])
-            last_block = done and stop == n
-            t_end_ns = int(t1_ns) if last_block else int(blk.t_ns[-1])
-            summ.n_used += stop - start
-            run_block(blk, t_end_ns)
-            carry = blk.slice(slice(-1, None))
-            start = stop
+        while len(buf) >= block + 3:
+            sub = buf.slice(slice(0, block + 3))
+            t_end_ns = int(sub.t_ns[-2])
+            if t1_ns is not None and t_end_ns >= t1_ns:
+                break
+            run_block(sub, t_end_ns)
+            buf = buf.slice(slice(block, None))
         if done:
             break
+    if buf is not None and t1_ns is not None and not done:
+        k = int(np.searchsorted(buf.t_ns, t1_ns, side="left"))
+        done = k < len(buf)
+    if buf is not None and (done or t1_ns is None):
+        t_end_ns = int(t1_ns) if t1_ns is not None else int(buf.t_ns[-1])
+        if t_end_ns > epoch + int(round(state.t * 1e9)) or (at_ns is None and node_count == 0):
+            run_block(buf, t_end_ns, final=True)
     if carry is None:
         last = ns_to_seconds_str(last_sample_ns) if last_sample_ns is not None else "?"
         raise InputError(
@@ -302,8 +309,6 @@ def propagate_stream(
             "expected --to inside the stream",
             file=path or None,
         )
-    if t1_ns is None and at_ns is None and carry is not None and node_count % every != 0:
-        emit_state(state, P, epoch + int(round(state.t * 1e9)))
     summ.t_end_ns = epoch + int(round(state.t * 1e9))
     summ.final_state = state
     summ.final_P = P
