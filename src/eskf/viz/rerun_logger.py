@@ -30,18 +30,20 @@ entity                                content
                                       eigenvector matrix (axis-aligned if only the diagonal
                                       is known)
 ``world/truth/imu``, ``.../path/NNNN``  the same for the ground truth, if any
-``plots/velocity/{value,plus_3sigma,minus_3sigma}``      ``v_G`` [m/s] and ``v ± 3σ``
-``plots/gyro_bias/...``               ``b_g`` [rad/s] and ``± 3σ``
-``plots/accel_bias/...``              ``b_a`` [m/s²] and ``± 3σ``
-``plots/attitude_sigma/{plus_3sigma,minus_3sigma}``      ``±3σ`` of δθ [deg]
-``plots/error/position/...``          truth ⊖ estimate, ``p - p̂`` [m], and ``±3σ``
-``plots/error/attitude/...``          δθ [deg] with ``q = exp_q(δθ) ⊗ q̂`` (JPL), and ``±3σ``
-``plots/error/velocity/...``          ``v - v̂`` [m/s] and ``±3σ`` (if the truth has ``v_G``)
+``plots/velocity``                    ``v_G`` [m/s], ``v + 3σ``, ``v - 3σ``
+``plots/gyro_bias``                   ``b_g`` [rad/s], ``± 3σ`` around it
+``plots/accel_bias``                  ``b_a`` [m/s²], ``± 3σ`` around it
+``plots/attitude_sigma``              ``+3σ``, ``-3σ`` of δθ [deg]
+``plots/error/position``              truth ⊖ estimate, ``p - p̂`` [m], and ``±3σ``
+``plots/error/attitude``              δθ [deg] with ``q = exp_q(δθ) ⊗ q̂`` (JPL), and ``±3σ``
+``plots/error/velocity``              ``v - v̂`` [m/s] and ``±3σ`` (if the truth has ``v_G``)
 ====================================  ==========================================================
 
-Scalar series are float64 (exact); rerun stores translations, quaternions and ellipsoid
-parameters as float32. Series with several components are one entity with one scalar per axis
-(``Scalars`` rows of length 3), named by a static :class:`rerun.SeriesLines`.
+Each plot entity has one :class:`rerun.Scalars` row per sample holding
+``[value_x, value_y, value_z, value_x + 3σ_x, …, value_z - 3σ_z]`` (9 scalars; 6 for the
+attitude σ: ``[+3σ_xyz, -3σ_xyz]``), the series named and coloured by a static
+:class:`rerun.SeriesLines`. Scalars are float64 (exact); rerun stores translations,
+quaternions and ellipsoid parameters as float32. A negative variance gives NaN bounds.
 
 Error-state order (``conventions.md`` §5): ``[δθ (0:3), b_g (3:6), v (6:9), b_a (9:12),
 p (12:15)]``; larger covariances (with clones after the IMU block) are cut to ``P[:15, :15]``.
@@ -595,12 +597,11 @@ class RerunLogger:
     ) -> None:
         """Log one filter estimate (buffered).
 
-        Either ``log_state(t_ns, q_IG, p_G, v_G, bg, ba, P=None)`` or
-        ``log_state(state, P=None)`` with a :class:`eskf.NominalState`-like object (attributes
-        ``q, bg, v, ba, p`` and ``t`` [s]; its time becomes ``round(t · 1e9)`` ns, so float
-        seconds limit the precision -- pass ``t_ns`` explicitly for exact stamps:
-        ``log_state(state, P=P, t_ns=...)`` is spelled ``log_state(t_ns, state.q, ...)``).
-        ``log_state(state, P)`` (covariance as second positional argument) also works.
+        Either ``log_state(t_ns, q_IG, p_G, v_G, bg, ba, P=None)`` or ``log_state(state, P)``
+        / ``log_state(state, P=P)`` with a :class:`eskf.NominalState`-like object (attributes
+        ``q, bg, v, ba, p`` and ``t`` [s]). A state's time becomes ``round(t · 1e9)`` ns, so
+        float seconds limit its precision (≈ 0.2 µs for Unix-epoch stamps); for exact stamps
+        use the array form, ``log_state(t_ns, state.q, state.p, state.v, state.bg, state.ba, P)``.
 
         Parameters
         ----------
