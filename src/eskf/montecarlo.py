@@ -24,7 +24,7 @@ import numpy as np
 
 from .propagator import interpolate_samples, prepare_samples
 from .quaternion import quat_exp, quat_inverse, quat_log, quat_multiply, quat_normalize, quat_to_rot
-from .state import BA, BG, IMU_DIM, P, THETA, V, NominalState
+from .state import BA, BG, IMU_DIM, THETA, NominalState, P, V
 
 __all__ = [
     "StateBatch",
