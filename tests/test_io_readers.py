@@ -120,7 +120,7 @@ def test_euroc_seconds_in_ns_column(tmp_path):
     rows = ["1403636579.758,0,0,0,0,0,9.81", "1403636579.763,0,0,0,0,0,9.81"]
     p = write(tmp_path, "imu.csv", EUROC_IMU_HEADER + "\n" + "\n".join(rows) + "\n")
     # every row is junk, so the file has no data rows; the message names the first
-    with pytest.raises(InputError, match=r"imu.csv:2: column 1: no valid data rows.*integer nanoseconds"):
+    with pytest.raises(InputError, match=r"imu.csv:2: column 1: time stamp: expected integer nanoseconds"):
         EurocImuStream(p).read_all()
 
 

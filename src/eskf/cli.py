@@ -368,8 +368,6 @@ def cmd_propagate(args) -> int:
     at_ns = _read_times(args.at) if args.at else None
 
     quiet = args.quiet
-    if not quiet:
-        print(f"eskf: {fmt} stream {stream.path}; initial state from {init_src}", file=sys.stderr)
 
     keep = log_traj is not None
     kept: list = []
@@ -451,6 +449,7 @@ def cmd_propagate(args) -> int:
         sig_th = np.degrees(np.sqrt(np.maximum(np.diag(P)[0:3], 0)))
         skipped = summ.n_before + summ.n_after + counters.n_duplicates_dropped
         lines = [
+            f"eskf: {fmt} stream {stream.path}; initial state from {init_src}",
             f"eskf: wrote {writer.n_rows} {args.format} rows to {args.out}"
             + (f" and covariances to {args.covariance}" if args.covariance else "")
             + (f" and {args.rrd}" if args.rrd else ""),

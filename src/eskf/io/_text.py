@@ -131,7 +131,11 @@ class DelimitedImuStream(ImuStream):
                     float(tok)
             except ValueError as exc:
                 if k == 0:
-                    return "non-numeric", ci + 1, f"time stamp: {exc}"
+                    try:
+                        float(tok)
+                        return "bad time", ci + 1, f"time stamp: {exc}"
+                    except ValueError:
+                        return "non-numeric", ci + 1, f"time stamp: {exc}"
                 return "non-numeric", ci + 1, f"expected a number, got {tok[:40]!r}"
         return "non-numeric", None, "unparseable row"  # pragma: no cover
 
@@ -183,6 +187,9 @@ class DelimitedImuStream(ImuStream):
                 except (ValueError, IndexError):
                     reason, col, msg = self._classify(text, fields)
                     jr = JunkRow(lineno, reason, text[:80])
+                    if self.strict and reason == "bad time":
+                        # a complete numeric row whose time does not parse in the unit: not junk
+                        raise InputError(msg, file=path, line=lineno, column=col) from None
                     if self.strict:
                         pending.append((jr, InputError(msg, file=path, line=lineno, column=col)))
                     else:

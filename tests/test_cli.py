@@ -1,0 +1,271 @@
+"""The ``eskf`` CLI end to end: real EuRoC MH_01, ROS bag, x-io CSV, BROAD, simulate, configs."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eskf.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+CONFIGS = ROOT / "configs"
+
+
+def need(rel: str) -> Path:
+    p = DATA / rel
+    if not p.exists():
+        pytest.skip(f"shared data {p} not available")
+    return p
+
+
+def run(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def sim_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sim") / "figure8"
+    assert main(["simulate", "--config", str(CONFIGS / "sim_figure8.yaml"), "--duration", "4", "--seed", "3", "--out", str(d), "--quiet"]) == 0
+    return d
+
+
+def test_help_lists_commands_and_examples(capsys):
+    code, out, _ = run(["--help"], capsys)
+    assert code == 0
+    for word in ("propagate", "info", "simulate", "config", "examples:"):
+        assert word in out
+    code, out, _ = run(["propagate", "--help"], capsys)
+    assert code == 0
+    for opt in ("--init-static", "--from", "--to", "--every", "--at", "--covariance", "--rrd", "--spawn", "--format", "evo_ape"):
+        assert opt in out
+    code, _, err = run(["propagate"], capsys)
+    assert code == 2 and "required" in err
+
+
+# ----------------------------------------------------------------------------- EuRoC MH_01
+def test_info_mh01(capsys):
+    p = need("euroc_mh01/imu0.csv")
+    code, out, err = run(["info", p], capsys)
+    assert code == 0, err
+    assert "samples:         36820" in out
+    assert "7 junk rows (lines 36822-36828: 2 empty, 5 missing columns)" in out
+    assert "rate:            200 Hz" in out
+    assert "duration:        184.095 s" in out
+    assert "gaps:            0" in out and "duplicates:      0" in out
+    assert "static segments:" in out and "22.0-30.0 s" in out
+    assert "rad/s plausible" in out and "m/s^2" in out
+
+
+def _tum(path):
+    a = np.loadtxt(path)  # the way evo reads TUM files
+    assert a.ndim == 2 and a.shape[1] == 8
+    return a
+
+
+def test_propagate_mh01_from_groundtruth_moving(tmp_path, capsys):
+    imu = need("euroc_mh01/imu0.csv")
+    gt_path = need("euroc_mh01/groundtruth_pose.txt")
+    out, cov = tmp_path / "traj.txt", tmp_path / "cov.npz"
+    t0 = "1403636640.0"  # about 60 s into the recording: flying
+    code, _, err = run(
+        ["propagate", imu, "--config", CONFIGS / "euroc.yaml", "--init", gt_path, "--from", t0, "--to", "+10",
+         "--out", out, "--covariance", cov, "--truth", gt_path],
+        capsys,
+    )
+    assert code == 0, err
+    assert "samples used 2001" in err and "7 junk rows" in err and "wall time" in err
+    traj = _tum(out)
+    assert traj.shape[0] == 2002  # start, the 2000 samples inside, end (t0, t1 are not sample times)
+    assert traj[0, 0] == pytest.approx(1403636640.0, abs=1e-9) and traj[-1, 0] == pytest.approx(1403636650.0, abs=1e-9)
+    np.testing.assert_allclose(np.diff(traj[1:-1, 0]), 0.005, atol=1e-6)
+    from eskf.io.tum import read_tum
+
+    gt = read_tum(gt_path)
+    est = read_tum(out)
+    gp = np.column_stack([np.interp(est.t_ns, gt.t_ns, gt.p_G[:, i]) for i in range(3)])
+    drift = np.linalg.norm(est.p_G - gp, axis=1)
+    assert drift[0] < 1e-6  # starts on the ground truth
+    print(f"\nEuRoC MH_01 10 s dead-reckoning drift: 1 s {drift[200]:.3f} m, 5 s {drift[1000]:.3f} m, 10 s {drift[-1]:.3f} m")
+    assert drift[200] < 0.2 and drift[-1] < 25.0
+    d = np.load(cov)
+    assert d["P"].shape == (2002, 15, 15)
+    np.testing.assert_array_equal(d["t_ns"], est.t_ns)
+    sig_p = np.sqrt(np.diagonal(d["P"][-1])[12:15])
+    # the drift is within 3 sigma of the propagated position covariance
+    assert drift[-1] < 3 * np.linalg.norm(sig_p)
+    # the attitude at the start is the ground truth's (q numbers unchanged)
+    k = np.searchsorted(gt.t_ns, est.t_ns[0])
+    assert abs(abs(np.dot(est.q_IG[0], gt.q_IG[k])) - 1) < 1e-5
+
+
+def test_propagate_mh01_static_init_formats_and_at(tmp_path, capsys):
+    imu = need("euroc_mh01/imu0.csv")
+    at = tmp_path / "at.txt"
+    at.write_text("# stamps\n1403636602.0\n1403636602.5025\n1403636603.25\n")
+    out = tmp_path / "traj.csv"
+    code, _, err = run(
+        ["propagate", imu, "--config", CONFIGS / "euroc.yaml", "--init-static", "5", "--from", "1403636601.8",
+         "--to", "+1.5", "--out", out, "--format", "euroc", "--at", at, "--quiet"],
+        capsys,
+    )
+    assert code == 0, err
+    assert err == ""  # --quiet
+    from eskf.io.euroc import read_euroc_state
+
+    st = read_euroc_state(out)
+    np.testing.assert_array_equal(st.t_ns, [1403636602000000000, 1403636602502500000, 1403636603250000000])
+    assert np.linalg.norm(st.p_G[-1]) < 0.05  # static: hardly moves
+    out2 = tmp_path / "traj2.csv"
+    code, _, err = run(
+        ["propagate", imu, "--config", CONFIGS / "euroc.yaml", "--init-static", "--from", "1403636601.8",
+         "--to", "+0.5", "--out", out2, "--format", "csv", "--every", "10", "-q"],
+        capsys,
+    )
+    assert code == 0, err
+    rows = out2.read_text().splitlines()
+    assert len(rows[0].split(",")) == 32 and len(rows) == 1 + 12  # start, nodes 10..100, end (t1 is not a sample)
+
+
+# ----------------------------------------------------------------------------- other formats
+def test_info_and_propagate_rosbag(tmp_path, capsys):
+    bag = need("ros1_bag/test1.bag")
+    code, out, err = run(["info", bag], capsys)
+    assert code == 0, err
+    assert "samples:         11865" in out and "30.01" in out
+    code, _, err = run(
+        ["propagate", bag, "--config", CONFIGS / "euroc.yaml", "--topic", "/imu/data", "--init-static", "1",
+         "--from", "+238.6", "--to", "+2", "--out", tmp_path / "bag.txt"],
+        capsys,
+    )
+    assert code == 0, err
+    assert _tum(tmp_path / "bag.txt").shape[0] >= 60
+
+
+def test_info_and_propagate_xio(tmp_path, capsys):
+    csv = need("xio_fusion/sensor_data.csv")
+    code, out, err = run(["info", csv, "--config", CONFIGS / "xio.yaml"], capsys)
+    assert code == 0, err
+    assert "samples:         13514" in out and "gaps:" in out
+    code, _, err = run(
+        ["propagate", csv, "--config", CONFIGS / "xio.yaml", "--init-static", "5", "--to", "+3", "--out",
+         tmp_path / "xio.txt", "--every", "5"],
+        capsys,
+    )
+    assert code == 0, err
+    traj = _tum(tmp_path / "xio.txt")
+    assert traj[0, 0] == 0.0 and traj[-1, 0] == pytest.approx(3.0)
+
+
+def test_info_and_propagate_broad(tmp_path, capsys):
+    mat = need("broad/05_undisturbed_slow_rotation_with_breaks_B.mat")
+    code, out, err = run(["info", mat], capsys)
+    assert code == 0, err
+    assert "samples:         59212" in out and "285.714 Hz" in out and "0.0-35.0 s" in out
+    code, _, err = run(
+        ["propagate", mat, "--config", CONFIGS / "broad.yaml", "--init-static", "10", "--to", "+2", "--out",
+         tmp_path / "broad.txt", "--every", "10"],
+        capsys,
+    )
+    assert code == 0, err
+    assert _tum(tmp_path / "broad.txt").shape[0] == 59
+
+
+# ----------------------------------------------------------------------------- simulate, configs
+def test_simulate_writes_euroc_and_refuses_overwrite(sim_dir, capsys):
+    from eskf.io import open_imu
+    from eskf.io.euroc import read_euroc_state
+
+    c = open_imu(sim_dir / "imu0.csv").read_all()
+    assert len(c) == 801 and c.t_ns[1] == 5_000_000
+    gt = read_euroc_state(sim_dir / "groundtruth.csv")
+    assert len(gt) == 801
+    code, _, err = run(["simulate", "--duration", "1", "--out", sim_dir], capsys)
+    assert code == 2 and "exists; use --force" in err
+    code, _, err = run(["simulate", "--duration", "1", "--out", sim_dir, "--force", "-q"], capsys)
+    assert code == 0
+    assert len(open_imu(sim_dir / "imu0.csv").read_all()) == 201
+    assert not [p for p in sim_dir.parent.iterdir() if p.name.startswith(".")]  # no temporaries left
+    # restore the 4 s recording for the other tests of this module
+    assert main(["simulate", "--config", str(CONFIGS / "sim_figure8.yaml"), "--duration", "4", "--seed", "3", "--out", str(sim_dir), "--force", "-q"]) == 0
+
+
+@pytest.mark.parametrize("name", ["euroc.yaml", "broad.yaml", "xio.yaml", "sim_figure8.yaml"])
+def test_every_shipped_config_through_the_cli(name, sim_dir, tmp_path, capsys):
+    cfg = CONFIGS / name
+    code, out, err = run(["config", "check", cfg], capsys)
+    assert code == 0, err
+    assert "OK" in out and "imu:" in out and "propagation:" in out
+    # smoke run of propagate with this config on the simulated EuRoC-format sample
+    out_file = tmp_path / "est.txt"
+    code, _, err = run(
+        ["propagate", sim_dir / "imu0.csv", "--config", cfg, "--input-format", "euroc", "--init",
+         sim_dir / "groundtruth.csv", "--to", "+0.5", "--out", out_file, "--truth", sim_dir / "groundtruth.csv"],
+        capsys,
+    )
+    assert code == 0, err
+    assert _tum(out_file).shape[0] == 101
+
+
+def test_simulated_sample_follows_truth(sim_dir, tmp_path, capsys):
+    out = tmp_path / "est.txt"
+    code, _, err = run(
+        ["propagate", sim_dir / "imu0.csv", "--config", CONFIGS / "sim_figure8.yaml", "--init", sim_dir / "groundtruth.csv",
+         "--to", "+2", "--out", out, "--truth", sim_dir / "groundtruth.csv"],
+        capsys,
+    )
+    assert code == 0, err
+    import re
+
+    err_m = float(re.search(r"final position error vs truth ([0-9.e+-]+) m", err).group(1))
+    sig = [float(x) for x in re.search(r"final 1-sigma position \[([^\]]+)\]", err).group(1).split(",")]
+    assert err_m < 4 * np.linalg.norm(sig)
+
+
+def test_rrd_output(sim_dir, tmp_path, capsys):
+    pytest.importorskip("rerun")
+    rrd = tmp_path / "run.rrd"
+    code, _, err = run(
+        ["propagate", sim_dir / "imu0.csv", "--config", CONFIGS / "sim_figure8.yaml", "--init", sim_dir / "groundtruth.csv",
+         "--to", "+0.3", "--out", tmp_path / "t.txt", "--rrd", rrd, "--truth", sim_dir / "groundtruth.csv", "-q"],
+        capsys,
+    )
+    assert code == 0, err
+    assert rrd.exists() and rrd.stat().st_size > 1000
+
+
+def test_rrd_without_module_is_a_clean_error(sim_dir, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "eskf.viz.rerun_logger", None)  # import fails
+    out = tmp_path / "t.txt"
+    code, _, err = run(
+        ["propagate", sim_dir / "imu0.csv", "--config", CONFIGS / "sim_figure8.yaml", "--to", "+0.1",
+         "--out", out, "--rrd", tmp_path / "r.rrd"],
+        capsys,
+    )
+    assert code == 2 and "rerun_logger" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- subprocess
+def test_subprocess_entry_point(sim_dir, tmp_path):
+    exe = Path(sys.executable).with_name("eskf")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "eskf.cli"]
+    r = subprocess.run(cmd + ["info", str(sim_dir / "imu0.csv")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "samples:         801" in r.stdout
+    r = subprocess.run(cmd + ["info", str(tmp_path / "missing.csv")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "missing.csv" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_import_eskf_does_not_load_cli_or_io():
+    code = "import sys, eskf; bad = [m for m in ('eskf.cli', 'eskf.io', 'yaml', 'rosbags', 'scipy.io', 'argparse') if m in sys.modules]; print(bad)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "eskf.cli" not in r.stdout and "eskf.io'" not in r.stdout and "rosbags" not in r.stdout
