@@ -1,0 +1,773 @@
+r"""The VIO-facing filter object: a streaming IMU buffer, propagate-and-clone, a sliding window.
+
+:class:`Filter` owns the nominal state, the error covariance ``P`` (15 + 6K) and the K cloned
+poses, and exposes what a visual-inertial pipeline calls from its driver callbacks:
+
+* :meth:`Filter.feed_imu` — one sample or a burst, appended to a bounded buffer;
+* :meth:`Filter.propagate_to` / :meth:`Filter.propagate_and_clone` — propagation with the
+  :class:`~eskf.propagator.Propagator` over the buffered samples, interpolated at both ends, and
+  stochastic cloning at camera times (:func:`eskf.clones.augment_clone`);
+* :meth:`Filter.update` — one measurement hook (:class:`eskf.update.UpdateHook`) through
+  :func:`eskf.update.ekf_update` against the current state and clones;
+* :meth:`Filter.marginalize`, a maximum window size (oldest-first by default);
+* :meth:`Filter.predict_pose` — a covariance-free, high-rate pose that leaves the filter unchanged;
+* introspection: :attr:`Filter.t`, :attr:`Filter.window`, :attr:`Filter.buffer_span`,
+  :attr:`Filter.counters`, :meth:`Filter.cov` of any named block (``"theta"``, ``"p"``,
+  ``"clone3.p"``, ``"clone-1"`` …).
+
+Documented policies
+-------------------
+Time stamps (IMU clock, seconds)
+    A sample must be *newer* than the newest sample received so far. Older samples (out of
+    order) raise :class:`~eskf.errors.TimestampError` naming the offending sample, and nothing of
+    that call is stored (``out_of_order="error"``, the default), or they are dropped and counted
+    in ``counters.out_of_order`` (``out_of_order="drop"``). A sample with the *same* stamp and the
+    same values as the newest one is an exact duplicate: always dropped and counted
+    (``counters.duplicates``). The same stamp with *different* values is a conflict, treated like an
+    out-of-order sample (raise, or drop and count in ``counters.conflicts``).
+
+Buffer and its safety margin
+    Samples newer than the filter time are kept until they have been propagated over. Behind the
+    filter time the buffer keeps exactly ``buffer_margin`` samples (at or before the filter time;
+    default 2), everything older is discarded (``counters.trimmed``). Why 2: the default sample
+    model ``"cubic"`` interpolates an interval ``[t_j, t_{j+1}]`` with the Lagrange cubic through the
+    four samples ``j-1 … j+2``. The first interval of a propagation starts at the filter time
+    ``t_f ∈ [t_k, t_{k+1})``, so its stencil needs ``t_{k-1}`` and ``t_k``: the two samples at or
+    before ``t_f``. With them, propagating in pieces reproduces one batch propagation over the same
+    nodes (to round-off); with one, the stencil shifts forward and the inputs differ at the 1e-6
+    level (tested). ``"linear"`` and ``"hold"`` need one sample.
+
+Look-ahead (``lookahead="require"``, the default)
+    By the same argument, the last interval of a propagation to ``t`` needs two samples *at or
+    after* ``t`` (``"cubic"``; one for ``"linear"``/``"hold"``), and at the very start of a stream,
+    where the stencil is shifted forward, four samples in all. Until they have arrived,
+    :meth:`propagate_to` raises :class:`~eskf.errors.CoverageError` ("feed more IMU"), and
+    :meth:`can_propagate_to` / :meth:`can_clone_at` answer ``False``: a pipeline queues its camera
+    frames until then, as OpenVINS does. This makes the result independent of how the IMU stream
+    was cut into bursts. ``lookahead="allow"`` propagates with the one-sided stencil the propagator
+    uses at the end of a batch and counts it (``counters.short_stencil``).
+
+Coverage and extrapolation
+    ``t`` beyond the newest sample (or a filter time before the oldest sample) raises
+    :class:`~eskf.errors.CoverageError` stating the span the buffer covers. With
+    ``extrapolation_limit > 0`` [s] a missing span up to that length is bridged by holding the end
+    sample (zero-order hold), counted in ``counters.extrapolations`` and
+    ``counters.extrapolated_time``; a one-sided stencil is then accepted too. Samples that arrive
+    later with stamps inside an extrapolated span are accepted (they are newer than the newest).
+
+IMU gaps
+    Left to the propagator's ``gap_threshold`` / ``gap_policy`` (warn on the ``"eskf"`` logger,
+    raise :class:`~eskf.errors.TimestampError`, or ignore); gaps met are counted in
+    ``counters.gaps``. A failed propagation leaves the filter unchanged.
+
+Camera–IMU time offset
+    ``t_imu = t_cam + time_offset`` (OpenVINS' sign of ``t_d``): a camera frame stamped ``t_cam``
+    on the camera clock was taken at ``t_cam + time_offset`` on the IMU clock. Clones carry the IMU
+    time; :attr:`window_camera` gives their camera stamps.
+
+Window
+    ``max_clones`` (default 10) bounds the window; after a new clone exceeds it, clones are
+    marginalised by ``window_policy``: ``"oldest"`` (default), ``"error"`` (raise instead, the
+    caller marginalises with :meth:`marginalize`), or a callable ``policy(filter) -> index``.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .clones import augment_clone, remove_clone
+from .errors import CoverageError, TimestampError
+from .state import CLONE_DIM, IMU_DIM, ClonePose, NominalState, block_slice, clone_slice, n_clones
+from .update import UpdateResult, ekf_update
+
+__all__ = ["Filter", "FilterCounters"]
+
+logger = logging.getLogger("eskf.filter")
+
+#: Samples needed before the start / at-or-after the end of a propagation, per sample model.
+STENCIL_BEFORE = {"cubic": 2, "linear": 1, "hold": 1}
+STENCIL_AFTER = {"cubic": 2, "linear": 1, "hold": 1}
+STENCIL_SIZE = {"cubic": 4, "linear": 2, "hold": 1}
+OUT_OF_ORDER_POLICIES = ("error", "drop")
+LOOKAHEAD_POLICIES = ("require", "allow")
+_DEFAULT = object()
+
+
+@dataclass(slots=True)
+class FilterCounters:
+    """What the filter has counted since construction (a snapshot; see :attr:`Filter.counters`).
+
+    Attributes
+    ----------
+    received : int
+        IMU samples handed to :meth:`Filter.feed_imu`.
+    buffered : int
+        Samples accepted into the buffer.
+    duplicates : int
+        Exact duplicates dropped (same stamp and values as the newest sample).
+    out_of_order : int
+        Samples older than the newest, dropped (``out_of_order="drop"``).
+    conflicts : int
+        Samples with the newest stamp but different values, dropped (``out_of_order="drop"``).
+    trimmed : int
+        Samples discarded behind the filter time.
+    propagations : int
+        Successful propagations that advanced the filter time.
+    short_stencil : int
+        Propagations whose end used a one-sided interpolation stencil.
+    extrapolations : int
+        Propagations that held an end sample over a span not covered by the buffer.
+    extrapolated_time : float
+        Total held span [s].
+    gaps : int
+        IMU gaps reported by the propagator.
+    clones_added, marginalized : int
+        Window bookkeeping.
+    updates, accepted, gated, skipped : int
+        :meth:`Filter.update` calls and their outcomes (``skipped``: the hook returned ``None``).
+    """
+
+    received: int = 0
+    buffered: int = 0
+    duplicates: int = 0
+    out_of_order: int = 0
+    conflicts: int = 0
+    trimmed: int = 0
+    propagations: int = 0
+    short_stencil: int = 0
+    extrapolations: int = 0
+    extrapolated_time: float = 0.0
+    gaps: int = 0
+    clones_added: int = 0
+    marginalized: int = 0
+    updates: int = 0
+    accepted: int = 0
+    gated: int = 0
+    skipped: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    i0: int
+    i1: int
+    short: bool
+    extrapolated: float
+
+
+class Filter:
+    """A mutable MSCKF-style filter: nominal state, covariance, clones and an IMU buffer.
+
+    Parameters
+    ----------
+    propagator : eskf.propagator.Propagator
+        Propagation model (frame, noise, integrator, discretisation, sample model, gap policy).
+    state : NominalState
+        Initial nominal state; ``state.t`` [s, IMU clock] is the filter time.
+    P : array_like, shape (15 + 6K, 15 + 6K)
+        Initial error covariance (``[δθ, b̃_g, ṽ, b̃_a, p̃]``, then K clones ``[δθ_c, p̃_c]``).
+    clones : sequence of ClonePose, length K, optional
+        Initial clones matching ``P``.
+    time_offset : float, default 0.0
+        ``t_d`` [s] with ``t_imu = t_cam + t_d``.
+    max_clones : int or None, default 10
+        Maximum window size (``None``: unbounded).
+    window_policy : {"oldest", "error"} or callable, default "oldest"
+        What happens when a new clone exceeds ``max_clones`` (see the module docstring).
+    buffer_margin : int, default 2
+        Samples kept at or before the filter time; at least what the sample model's stencil needs
+        (2 for ``"cubic"``, 1 otherwise).
+    out_of_order : {"error", "drop"}, default "error"
+        Policy for samples older than the newest.
+    lookahead : {"require", "allow"}, default "require"
+        Whether a propagation end needs its full interpolation stencil.
+    extrapolation_limit : float, default 0.0
+        Longest span [s] bridged by holding an end sample; 0 disables extrapolation.
+    chi2_probability : float or None, default None
+        Default χ² gate of :meth:`update` (e.g. 0.99); ``None``: no gating.
+
+    Examples
+    --------
+    >>> filt = Filter(prop, state0, P0)                      # doctest: +SKIP
+    >>> filt.feed_imu(t, omega_m, accel_m)                   # driver callback, any burst size
+    >>> if filt.can_clone_at(t_cam):                         # camera frame (queued until covered)
+    ...     filt.propagate_and_clone(t_cam)
+    ...     res = filt.update(RelativePoseUpdate(q_ba, p_a_b, sigma_theta=3e-3, sigma_p=0.01))
+    """
+
+    def __init__(
+        self,
+        propagator,
+        state: NominalState,
+        P,
+        clones: Sequence[ClonePose] = (),
+        *,
+        time_offset: float = 0.0,
+        max_clones: int | None = 10,
+        window_policy: str | Callable[[Filter], int] = "oldest",
+        buffer_margin: int = 2,
+        out_of_order: str = "error",
+        lookahead: str = "require",
+        extrapolation_limit: float = 0.0,
+        chi2_probability: float | None = None,
+    ):
+        model = getattr(propagator, "sample_model", "cubic")
+        if model not in STENCIL_BEFORE:
+            raise ValueError(f"unsupported sample_model {model!r} of the propagator")
+        P = np.array(P, dtype=float, copy=True)
+        if P.ndim != 2 or P.shape[0] != P.shape[1]:
+            raise ValueError(f"P must be square, got shape {P.shape}")
+        K = n_clones(P.shape[0])
+        clones = tuple(clones)
+        if len(clones) != K:
+            raise ValueError(f"P holds {K} clones but {len(clones)} clone poses were given")
+        if not isinstance(state, NominalState):
+            raise TypeError(f"state must be a NominalState, got {type(state).__name__}")
+        if max_clones is not None and max_clones < 1:
+            raise ValueError(f"max_clones must be >= 1 or None, got {max_clones!r}")
+        if not (callable(window_policy) or window_policy in ("oldest", "error")):
+            raise ValueError(f"window_policy must be 'oldest', 'error' or a callable, got {window_policy!r}")
+        need = STENCIL_BEFORE[model]
+        if int(buffer_margin) < need:
+            raise ValueError(
+                f"buffer_margin must be >= {need} for sample_model {model!r} (the interpolation stencil "
+                f"needs {need} sample(s) at or before the filter time), got {buffer_margin!r}"
+            )
+        if out_of_order not in OUT_OF_ORDER_POLICIES:
+            raise ValueError(f"out_of_order must be one of {OUT_OF_ORDER_POLICIES}, got {out_of_order!r}")
+        if lookahead not in LOOKAHEAD_POLICIES:
+            raise ValueError(f"lookahead must be one of {LOOKAHEAD_POLICIES}, got {lookahead!r}")
+        if not (math.isfinite(extrapolation_limit) and extrapolation_limit >= 0.0):
+            raise ValueError(f"extrapolation_limit must be finite and >= 0 s, got {extrapolation_limit!r}")
+        if not math.isfinite(time_offset):
+            raise ValueError(f"time_offset must be finite, got {time_offset!r}")
+        if chi2_probability is not None and not 0.0 < chi2_probability < 1.0:
+            raise ValueError(f"chi2_probability must be in (0, 1) or None, got {chi2_probability!r}")
+
+        self.propagator = propagator
+        self.time_offset = float(time_offset)
+        self.max_clones = None if max_clones is None else int(max_clones)
+        self.window_policy = window_policy
+        self.buffer_margin = int(buffer_margin)
+        self.out_of_order = out_of_order
+        self.lookahead = lookahead
+        self.extrapolation_limit = float(extrapolation_limit)
+        self.chi2_probability = chi2_probability
+        self._need_after = STENCIL_AFTER[model]
+
+        self._state = state
+        self._P = P
+        self._clones: list[ClonePose] = list(clones)
+        self._clone_cam_t: list[float] = [c.t - self.time_offset for c in clones]
+        self._counters = FilterCounters()
+        # IMU buffer: rows [b0, b1) of _bt (time) and _bu ([omega_m, accel_m]).
+        self._bt = np.empty(256)
+        self._bu = np.empty((256, 6))
+        self._b0 = 0
+        self._b1 = 0
+        self._warned_drop = False
+
+    def __repr__(self) -> str:
+        span = self.buffer_span
+        return (
+            f"Filter(t={self.t!r}, clones={len(self._clones)}, buffer={self.buffer_size} samples"
+            + (f" [{span[0]!r}, {span[1]!r}] s" if span else "")
+            + f", time_offset={self.time_offset!r})"
+        )
+
+    # ------------------------------------------------------------------ introspection
+    @property
+    def t(self) -> float:
+        """Filter time [s, IMU clock]."""
+        return self._state.t
+
+    @property
+    def state(self) -> NominalState:
+        """Current nominal IMU state (immutable)."""
+        return self._state
+
+    @property
+    def P(self) -> np.ndarray:
+        """Error covariance (15 + 6K, 15 + 6K), a read-only view."""
+        v = self._P.view()
+        v.flags.writeable = False
+        return v
+
+    @property
+    def clones(self) -> tuple[ClonePose, ...]:
+        """The window, oldest first; clone ``k`` is block ``"clone{k}"`` of :attr:`P`."""
+        return tuple(self._clones)
+
+    @property
+    def n_clones(self) -> int:
+        return len(self._clones)
+
+    @property
+    def window(self) -> tuple[float, ...]:
+        """Clone times [s, IMU clock], oldest first."""
+        return tuple(c.t for c in self._clones)
+
+    @property
+    def window_camera(self) -> tuple[float, ...]:
+        """Clone times on the camera clock [s] (the ``t_cam`` passed to :meth:`propagate_and_clone`)."""
+        return tuple(self._clone_cam_t)
+
+    @property
+    def buffer_size(self) -> int:
+        """Number of buffered IMU samples."""
+        return self._b1 - self._b0
+
+    @property
+    def buffer_span(self) -> tuple[float, float] | None:
+        """``(oldest, newest)`` buffered sample time [s], or ``None`` when empty."""
+        if self._b1 == self._b0:
+            return None
+        return float(self._bt[self._b0]), float(self._bt[self._b1 - 1])
+
+    @property
+    def buffer(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of the buffered samples ``(t (N,), omega_m (N, 3), accel_m (N, 3))``."""
+        t, u = self._view()
+        return t.copy(), u[:, :3].copy(), u[:, 3:].copy()
+
+    @property
+    def counters(self) -> FilterCounters:
+        """A snapshot of the counters (see :class:`FilterCounters`)."""
+        return replace(self._counters)
+
+    def block(self, name: str) -> slice:
+        """Slice of a named error-state block; clone indices may be negative (``"clone-1.p"``)."""
+        if name.startswith("clone-"):
+            head, dot, sub = name.partition(".")
+            try:
+                k = int(head[5:])
+            except ValueError:
+                raise KeyError(f"unknown error-state block {name!r}") from None
+            K = len(self._clones)
+            if not -K <= k < 0:
+                raise IndexError(f"clone index {k} out of range for a window of {K} clones")
+            name = f"clone{k + K}" + (dot + sub if dot else "")
+        sl = block_slice(name)
+        if sl.stop > self._P.shape[0]:
+            raise IndexError(f"block {name!r} is outside the error state of dimension {self._P.shape[0]}")
+        return sl
+
+    def cov(self, name: str, other: str | None = None) -> np.ndarray:
+        """Covariance of a named block, or the cross-covariance of two blocks (a copy).
+
+        Parameters
+        ----------
+        name, other : str
+            ``"theta"`` [rad²], ``"bg"``, ``"v"``, ``"ba"``, ``"p"`` [m²], ``"clone{k}"`` (6×6),
+            ``"clone{k}.theta"``, ``"clone{k}.p"``; negative ``k`` counts from the newest clone.
+
+        Returns
+        -------
+        ndarray (a, b)
+        """
+        a = self.block(name)
+        b = a if other is None else self.block(other)
+        return self._P[a, b].copy()
+
+    def sigma(self, name: str) -> np.ndarray:
+        """Standard deviations of a named block (square root of the diagonal of :meth:`cov`)."""
+        return np.sqrt(np.diag(self.cov(name)))
+
+    # ------------------------------------------------------------------ IMU buffer
+    def _view(self):
+        return self._bt[self._b0 : self._b1], self._bu[self._b0 : self._b1]
+
+    def _append(self, t: np.ndarray, u: np.ndarray) -> None:
+        k = t.shape[0]
+        n = self._b1 - self._b0
+        cap = self._bt.shape[0]
+        if self._b1 + k > cap:
+            new_cap = cap if n + k <= cap // 2 else max(2 * cap, 2 * (n + k))
+            bt = np.empty(new_cap)
+            bu = np.empty((new_cap, 6))
+            bt[:n] = self._bt[self._b0 : self._b1]
+            bu[:n] = self._bu[self._b0 : self._b1]
+            self._bt, self._bu, self._b0, self._b1 = bt, bu, 0, n
+        self._bt[self._b1 : self._b1 + k] = t
+        self._bu[self._b1 : self._b1 + k] = u
+        self._b1 += k
+
+    def _trim(self) -> None:
+        t, _ = self._view()
+        k = int(np.searchsorted(t, self._state.t, side="right")) - 1  # last sample <= filter time
+        drop = k - (self.buffer_margin - 1)
+        if drop > 0:
+            self._b0 += drop
+            self._counters.trimmed += drop
+
+    def feed_imu(self, t, omega_m, accel_m) -> int:
+        """Append one IMU sample or a burst to the buffer.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (N,)
+            Sample time(s) [s, IMU clock].
+        omega_m : array_like, shape (3,) or (N, 3)
+            Measured angular rate [rad/s].
+        accel_m : array_like, shape (3,) or (N, 3)
+            Measured specific force [m/s²].
+
+        Returns
+        -------
+        int
+            Samples accepted into the buffer.
+
+        Raises
+        ------
+        TimestampError
+            Non-finite values, or (``out_of_order="error"``) a sample older than the newest one or
+            with its stamp but different values; nothing of this call is stored then.
+        ValueError
+            Wrong shapes.
+        """
+        t = np.asarray(t, dtype=float)
+        w = np.asarray(omega_m, dtype=float)
+        a = np.asarray(accel_m, dtype=float)
+        if t.ndim == 0:
+            if w.shape != (3,) or a.shape != (3,):
+                raise ValueError(f"one sample needs omega_m and accel_m of shape (3,), got {w.shape} and {a.shape}")
+            t, w, a = t.reshape(1), w.reshape(1, 3), a.reshape(1, 3)
+        else:
+            t = t.reshape(-1)
+            n = t.shape[0]
+            if w.shape != (n, 3) or a.shape != (n, 3):
+                raise ValueError(
+                    f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
+                )
+        n = t.shape[0]
+        if n == 0:
+            return 0
+        u = np.concatenate([w, a], axis=1)
+        bad = ~(np.isfinite(t) & np.all(np.isfinite(u), axis=1))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise TimestampError(f"IMU sample {i} of this call (t={t[i]!r}): non-finite time, rate or specific force", index=i)
+        self._counters.received += n
+
+        has_prev = self._b1 > self._b0
+        newest = self._bt[self._b1 - 1] if has_prev else -np.inf
+        # The newest stamp before each sample, over everything received (dropped samples never raise it).
+        ref = np.maximum.accumulate(np.concatenate([[newest], t]))[:-1]
+        newer = t > ref
+        same = t == ref
+        older = t < ref
+        dup = np.zeros(n, dtype=bool)
+        conflict = np.zeros(n, dtype=bool)
+        if same.any():
+            # Values of the sample that set ``ref``: the last newer sample before i, else the buffer's newest.
+            last = np.maximum.accumulate(np.where(newer, np.arange(n), -1))
+            src = np.concatenate([[-1], last[:-1]])
+            for i in np.flatnonzero(same):
+                prev = self._bu[self._b1 - 1] if src[i] < 0 else u[src[i]]
+                if np.array_equal(prev, u[i]):
+                    dup[i] = True
+                else:
+                    conflict[i] = True
+        if self.out_of_order == "error" and (older.any() or conflict.any()):
+            i = int(np.flatnonzero(older | conflict)[0])
+            if older[i]:
+                msg = (
+                    f"IMU sample {i} of this call: time stamp {t[i]!r} s is older than the newest sample "
+                    f"at {ref[i]!r} s (dt = {t[i] - ref[i]:.6g} s); samples must arrive in time order "
+                    "(or construct the Filter with out_of_order='drop')"
+                )
+            else:
+                msg = (
+                    f"IMU sample {i} of this call: time stamp {t[i]!r} s equals the newest sample's but "
+                    "the values differ; nothing of this call was stored"
+                )
+            raise TimestampError(msg, index=i)
+        n_old, n_conf = int(older.sum()), int(conflict.sum())
+        if n_old or n_conf:
+            self._counters.out_of_order += n_old
+            self._counters.conflicts += n_conf
+            log = logger.debug if self._warned_drop else logger.warning
+            self._warned_drop = True
+            log("dropped %d out-of-order and %d conflicting IMU sample(s) (newest t=%r s)", n_old, n_conf, float(ref.max()))
+        self._counters.duplicates += int(dup.sum())
+        if newer.any():
+            self._append(t[newer], u[newer])
+            self._counters.buffered += int(newer.sum())
+            self._trim()
+        return int(newer.sum())
+
+    # ------------------------------------------------------------------ coverage
+    def _plan(self, t_target: float, strict: bool) -> _Plan:
+        """Which buffered samples a propagation from the filter time to ``t_target`` uses."""
+        t, _ = self._view()
+        n = t.shape[0]
+        t_f = self._state.t
+        lim = self.extrapolation_limit
+        if n == 0:
+            raise CoverageError(f"the IMU buffer is empty; cannot propagate from {t_f!r} s to {t_target!r} s")
+        extrapolated = 0.0
+        k = int(np.searchsorted(t, t_f, side="right")) - 1
+        if k < 0:
+            before = float(t[0] - t_f)
+            if before > lim:
+                raise CoverageError(
+                    f"IMU buffer covers [{t[0]!r}, {t[-1]!r}] s; its oldest sample is {before:.6g} s after "
+                    f"the filter time {t_f!r} s (extrapolation limit {lim} s)"
+                )
+            extrapolated += before
+            i0 = 0
+        else:
+            i0 = max(k - (STENCIL_BEFORE[self.propagator.sample_model] - 1), 0)
+        m = int(np.searchsorted(t, t_target, side="left"))  # first sample >= t_target
+        after = n - m
+        short = False
+        # Full stencil at the end, and (at the start of a stream, where the stencil is shifted
+        # forward) at least as many samples as the interpolation uses.
+        i1 = max(m + self._need_after, i0 + STENCIL_SIZE[self.propagator.sample_model])
+        if i1 <= n:
+            pass
+        elif after >= 1:
+            if strict and self.lookahead == "require" and lim == 0.0:
+                raise CoverageError(
+                    f"IMU buffer covers [{t[0]!r}, {t[-1]!r}] s; propagating to {t_target!r} s needs "
+                    f"{i1 - m} sample(s) at or after it for the {self.propagator.sample_model} "
+                    f"interpolation stencil, {after} buffered: feed more IMU first (can_propagate_to() "
+                    "tells when), or construct the Filter with lookahead='allow'"
+                )
+            short, i1 = True, n
+        else:
+            beyond = float(t_target - t[-1])
+            if beyond > lim:
+                raise CoverageError(
+                    f"IMU buffer covers [{t[0]!r}, {t[-1]!r}] s; cannot propagate to {t_target!r} s, "
+                    f"{beyond:.6g} s beyond the newest sample (extrapolation limit {lim} s)"
+                )
+            short, i1 = True, n
+            extrapolated += beyond
+        return _Plan(i0, i1, short, extrapolated)
+
+    def can_propagate_to(self, t: float) -> bool:
+        """Whether :meth:`propagate_to` ``(t)`` [s, IMU clock] would succeed with the current buffer."""
+        if not t >= self._state.t:
+            return False
+        if t == self._state.t:
+            return True
+        try:
+            self._plan(float(t), strict=True)
+        except CoverageError:
+            return False
+        return True
+
+    def can_clone_at(self, t_cam: float) -> bool:
+        """Whether :meth:`propagate_and_clone` ``(t_cam)`` [s, camera clock] would succeed now."""
+        t_imu = float(t_cam) + self.time_offset
+        return self.can_propagate_to(t_imu) and t_imu not in self.window
+
+    @property
+    def latest_ready_time(self) -> float | None:
+        """Newest time [s, IMU clock] :meth:`propagate_to` accepts without extrapolation (``None``:
+        nothing beyond the filter time)."""
+        t, _ = self._view()
+        need = 1 if (self.lookahead == "allow" or self.extrapolation_limit > 0.0) else self._need_after
+        if t.shape[0] < need:
+            return None
+        t_ready = float(t[t.shape[0] - need])
+        return t_ready if t_ready >= self._state.t and self.can_propagate_to(t_ready) else None
+
+    def _propagator_for(self, plan: _Plan):
+        if plan.extrapolated == 0.0:
+            return self.propagator
+        prop = copy.copy(self.propagator)
+        prop.extrapolation_limit = max(float(getattr(prop, "extrapolation_limit", 0.0)), self.extrapolation_limit * (1 + 1e-12))
+        return prop
+
+    # ------------------------------------------------------------------ propagation
+    def propagate_to(self, t: float):
+        """Propagate the state and covariance to ``t`` [s, IMU clock] over the buffered samples.
+
+        The IMU is interpolated at both ends with the propagator's sample model; the IMU block and
+        its cross-covariance with the clones are propagated (the clone block is unchanged).
+
+        Returns
+        -------
+        PropagationResult or None
+            The propagator's result (``None`` when ``t`` equals the filter time).
+
+        Raises
+        ------
+        TimestampError
+            ``t`` before the filter time, or a gap with the propagator's ``gap_policy="error"``.
+        CoverageError
+            The buffer does not cover ``[filter time, t]`` (see the module docstring).
+        """
+        t = float(t)
+        t_f = self._state.t
+        if not math.isfinite(t):
+            raise TimestampError(f"propagation target {t!r} s is not finite")
+        if t < t_f:
+            raise TimestampError(f"cannot propagate backwards: target {t!r} s is before the filter time {t_f!r} s")
+        if t == t_f:
+            return None
+        plan = self._plan(t, strict=True)
+        bt, bu = self._view()
+        sl = slice(plan.i0, plan.i1)
+        res = self._propagator_for(plan).propagate(
+            self._state, self._P, bt[sl], bu[sl, :3], bu[sl, 3:], t_end=t
+        )
+        self._state = res.state
+        self._P = res.P
+        c = self._counters
+        c.propagations += 1
+        c.gaps += res.n_gaps
+        if plan.short:
+            c.short_stencil += 1
+        if plan.extrapolated > 0.0:
+            c.extrapolations += 1
+            c.extrapolated_time += plan.extrapolated
+            logger.debug("held the IMU over %.6g s to reach t=%r s", plan.extrapolated, t)
+        self._trim()
+        return res
+
+    def predict_pose(self, t: float) -> NominalState:
+        """Covariance-free prediction of the nominal state at ``t`` [s, IMU clock] (high-rate output).
+
+        Uses the buffered samples from the filter time on (a one-sided stencil at ``t`` is
+        accepted; extrapolation as configured); nothing of the filter changes, counters included.
+
+        Returns
+        -------
+        NominalState
+            Pose, velocity and (unchanged) biases at ``t``.
+        """
+        t = float(t)
+        if t < self._state.t:
+            raise CoverageError(
+                f"predict_pose covers times at or after the filter time {self._state.t!r} s, got {t!r} s"
+            )
+        if t == self._state.t:
+            return self._state
+        plan = self._plan(t, strict=False)
+        bt, bu = self._view()
+        sl = slice(plan.i0, plan.i1)
+        return self._propagator_for(plan).predict_pose(self._state, bt[sl], bu[sl, :3], bu[sl, 3:], t)
+
+    # ------------------------------------------------------------------ cloning and window
+    def propagate_and_clone(self, t_cam: float) -> ClonePose:
+        """Propagate to the camera time and append a clone of the IMU pose.
+
+        Parameters
+        ----------
+        t_cam : float
+            Frame time [s, camera clock]; the clone is taken at ``t_imu = t_cam + time_offset``.
+
+        Returns
+        -------
+        ClonePose
+            The new clone (now ``clones[-1]``, block ``"clone-1"``). When the window exceeds
+            ``max_clones``, clones are marginalised by ``window_policy`` afterwards.
+        """
+        t_imu = float(t_cam) + self.time_offset
+        if t_imu in self.window:
+            raise ValueError(f"the window already holds a clone at t_imu = {t_imu!r} s")
+        full = self.max_clones is not None and len(self._clones) >= self.max_clones
+        if full and self.window_policy == "error":
+            raise ValueError(
+                f"the window is full ({self.max_clones} clones): marginalize() one before cloning "
+                "(window_policy='error')"
+            )
+        self.propagate_to(t_imu)
+        P_aug, _ = augment_clone(self._state, self._P)
+        clone = ClonePose.of(self._state)
+        self._P = P_aug
+        self._clones.append(clone)
+        self._clone_cam_t.append(float(t_cam))
+        self._counters.clones_added += 1
+        while self.max_clones is not None and len(self._clones) > self.max_clones:
+            if self.window_policy == "oldest":
+                k = 0
+            else:
+                k = int(self.window_policy(self))
+            self.marginalize(k)
+        return clone
+
+    def clone_index(self, t: float) -> int:
+        """Index of the clone taken at ``t`` [s, IMU clock] (exact match)."""
+        for k, c in enumerate(self._clones):
+            if c.t == t:
+                return k
+        raise KeyError(f"no clone at t = {t!r} s; window: {self.window}")
+
+    def marginalize(self, clone: int | ClonePose = 0) -> ClonePose:
+        """Remove one clone from the window and its rows/columns from ``P``.
+
+        Parameters
+        ----------
+        clone : int or ClonePose
+            Index (negative counts from the newest) or the clone itself (matched by time).
+
+        Returns
+        -------
+        ClonePose
+            The removed clone.
+        """
+        K = len(self._clones)
+        if isinstance(clone, ClonePose):
+            k = self.clone_index(clone.t)
+        else:
+            k = int(clone)
+            if not -K <= k < K:
+                raise IndexError(f"clone index {k} out of range for a window of {K} clones")
+            k %= K
+        self._P = remove_clone(self._P, k)
+        self._clone_cam_t.pop(k)
+        self._counters.marginalized += 1
+        return self._clones.pop(k)
+
+    # ------------------------------------------------------------------ update
+    def update(self, hook, chi2_probability=_DEFAULT) -> UpdateResult:
+        """Run one measurement hook against the current state and clones (:func:`eskf.update.ekf_update`).
+
+        Parameters
+        ----------
+        hook : UpdateHook or Measurement
+            ``hook.measurement(state, clones)`` returns a :class:`~eskf.update.Measurement` whose
+            ``H`` blocks name ``"clone{k}"`` with ``k`` the index in :attr:`clones`, or ``None``.
+        chi2_probability : float or None, optional
+            χ² gate for this call (default: the filter's).
+
+        Returns
+        -------
+        UpdateResult
+            ``residual`` (innovation), ``S``, ``nis``, ``dof``, ``accepted`` / ``gated``; its
+            ``state``, ``P`` and ``clones`` are now the filter's.
+        """
+        p = self.chi2_probability if chi2_probability is _DEFAULT else chi2_probability
+        res = ekf_update(self._state, self._P, hook, clones=self._clones, chi2_probability=p)
+        c = self._counters
+        c.updates += 1
+        if res.accepted:
+            c.accepted += 1
+            self._state, self._P, self._clones = res.state, res.P, list(res.clones)
+        elif res.gated:
+            c.gated += 1
+        else:
+            c.skipped += 1
+        return res
+
+    # ------------------------------------------------------------------ misc
+    @property
+    def dim(self) -> int:
+        """Dimension of the error state, ``15 + 6K``."""
+        return IMU_DIM + CLONE_DIM * len(self._clones)
+
+    def clone_block(self, k: int) -> slice:
+        """Slice of clone ``k`` (negative counts from the newest) in :attr:`P`."""
+        K = len(self._clones)
+        if not -K <= k < K:
+            raise IndexError(f"clone index {k} out of range for a window of {K} clones")
+        return clone_slice(k % K)
