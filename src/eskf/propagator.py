@@ -47,7 +47,11 @@ __all__ = [
 
 logger = logging.getLogger("eskf")
 
+_EMPTY2 = np.empty((0, 0))
+_EMPTY3 = np.empty((0, 0, 0))
+
 SAMPLE_MODELS = ("cubic", "linear", "hold")
+BACKENDS = ("auto", "numba", "reference")
 GAP_POLICIES = ("warn", "error", "ignore")
 
 
@@ -241,6 +245,14 @@ class Propagator:
         end sample is held over that span. Beyond it :class:`~eskf.errors.CoverageError` is raised.
     psd_tolerance : float, default 1e-9
         Relative tolerance of the final PSD check.
+    backend : {"auto", "numba", "reference"}, default "auto"
+        ``"reference"``: the pure-numpy loop (``expm`` + Van Loan per interval). ``"numba"``: the
+        compiled kernel of :mod:`eskf._fast` (same results to ~1e-12 relative; raises if numba is
+        missing or the options are not supported by the kernel). ``"auto"``: the kernel when numba
+        is importable and the options are supported (integrators euler/midpoint/trapezoid/rk4,
+        ``discretization="van_loan"`` with any ``phi``, constant or WGS-84 gravity, diagonal
+        ``Qc``), else the reference. numba is imported on the first propagation, not by
+        ``import eskf``; its compiled code is cached on disk (``NUMBA_CACHE_DIR``).
     """
 
     def __init__(
@@ -255,7 +267,10 @@ class Propagator:
         gap_policy: str = "warn",
         extrapolation_limit: float = 0.0,
         psd_tolerance: float = 1e-9,
+        backend: str = "auto",
     ):
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
         if integrator not in INTEGRATORS:
             raise ValueError(f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}")
         if discretization not in QD_METHODS:
@@ -281,6 +296,8 @@ class Propagator:
         self.extrapolation_limit = float(extrapolation_limit)
         self.psd_tolerance = float(psd_tolerance)
         self._Qc = noise.Qc
+        self.backend = backend
+        self._fast = None  # resolved lazily (numba is imported on first use only)
 
     def __repr__(self) -> str:
         return (
@@ -415,7 +432,67 @@ class Propagator:
             history=history,
         )
 
+    def _fast_params(self):
+        """The kernel's static arguments, or ``False`` when the reference loop must run."""
+        if self._fast is None:
+            self._fast = False
+            if self.backend != "reference":
+                try:
+                    from . import _fast
+                except ImportError as exc:  # numba missing or broken
+                    if self.backend == "numba":
+                        raise RuntimeError(f"backend='numba' needs numba: {exc}") from exc
+                    return False
+                why = _fast.supported(self)
+                if why is not None:
+                    if self.backend == "numba":
+                        raise ValueError(f"backend='numba' does not support {why}; use backend='auto'")
+                    logger.debug("eskf: reference propagation (fast kernel does not support %s)", why)
+                    return False
+                wG, rot, gmode, gvec, gpar = _fast.frame_params(self.frame)
+                phi_order = 0 if self.phi == "expm" else int(self.phi[6:])
+                self._fast = (
+                    _fast,
+                    np.ascontiguousarray(np.diag(self._Qc), dtype=float),
+                    wG, rot, gmode, gvec, gpar,
+                    _fast.INTEGRATOR_IDS[self.integrator], self.sample_model == "hold", phi_order,
+                )
+        return self._fast
+
     def _run(self, state, P_ii, tau, U0, Um, U1, record):
+        """One batch: the compiled kernel when available (see ``backend``), else :meth:`_run_reference`."""
+        fast = self._fast_params()
+        if fast is False:
+            return self._run_reference(state, P_ii, tau, U0, Um, U1, record)
+        mod, qc, wG, rot, gmode, gvec, gpar, method, hold, phi_order = fast
+        q = np.array(state.q, dtype=float)
+        v = np.array(state.v, dtype=float)
+        p = np.array(state.p, dtype=float)
+        bg = np.array(state.bg, dtype=float)
+        ba = np.array(state.ba, dtype=float)
+        P = np.array(P_ii, dtype=float)
+        M = tau.shape[0]
+        if record is None:
+            rec = 0
+            hq = hv = hp = hPd = _EMPTY2
+            hP = _EMPTY3
+        else:
+            rec = 2 if record == "full" else 1
+            hq, hv, hp, hPd = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 3)), np.empty((M, IMU_DIM))
+            hP = np.empty((M, IMU_DIM, IMU_DIM)) if rec == 2 else _EMPTY3
+        Phi_acc = mod.run_kernel(
+            np.ascontiguousarray(tau, dtype=float), np.ascontiguousarray(U0), np.ascontiguousarray(Um),
+            np.ascontiguousarray(U1), q, v, p, bg, ba, P, qc, wG, rot, gmode, gvec, gpar,
+            method, hold, phi_order, rec, hq, hv, hp, hPd, hP,
+        )
+        hist = None
+        if rec:
+            hist = {"q": hq, "v": hv, "p": hp, "P_diag": hPd}
+            if rec == 2:
+                hist["P"] = hP
+        return q, v, p, P, Phi_acc, hist
+
+    def _run_reference(self, state, P_ii, tau, U0, Um, U1, record):
         """Reference loop (pure numpy): nominal integration, F/G, discretisation, P_II update."""
         frame, method, Qc = self.frame, self.integrator, self._Qc
         q = np.array(state.q, dtype=float)
@@ -472,6 +549,15 @@ class Propagator:
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)
         p = np.array(state.p, dtype=float)
+        fast = self._fast_params()
+        if fast is not False:
+            mod, _, wG, rot, gmode, gvec, gpar, method = fast[:8]
+            mod.predict_kernel(
+                np.ascontiguousarray(tau, dtype=float), np.ascontiguousarray(U0), np.ascontiguousarray(Um),
+                np.ascontiguousarray(U1), q, v, p, np.array(state.bg, dtype=float),
+                np.array(state.ba, dtype=float), wG, rot, gmode, gvec, gpar, method,
+            )
+            return NominalState(q=q, bg=state.bg, v=v, ba=state.ba, p=p, t=tau[-1])
         for k in range(tau.shape[0] - 1):
             u0, um, u1 = U0[k], Um[k], U1[k]
             q, v, p = integrate_step(

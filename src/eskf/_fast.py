@@ -1,0 +1,743 @@
+r"""Compiled propagation kernel (numba), used by :class:`eskf.propagator.Propagator` when
+``backend`` is ``"auto"`` (numba importable) or ``"numba"``.
+
+This module imports numba at import time; :mod:`eskf.propagator` imports it lazily, the first
+time a fast propagation is requested, so ``import eskf`` never loads numba.
+
+What the kernel computes (the same as the reference loop ``Propagator._run``)
+-------------------------------------------------------------------------------
+One ``@njit(cache=True)`` function runs the whole batch: per interval it integrates the nominal
+state (``euler``, ``midpoint``, ``trapezoid`` or ``rk4``, same formulas and inputs at start /
+middle / end as :mod:`eskf.integrators`), forms ``F̄ = (F₀ + F₁)/2``, ``Ḡ = (G₀ + G₁)/2`` and
+discretises them *exactly* (Van Loan) without a 30×30 ``expm``:
+
+* the error state is split into the dynamic part ``x = [δθ, ṽ, p̃]`` (9) and the biases
+  ``b = [b̃_g, b̃_a]`` (6, constant); ``F̄ = [[X, Y], [0, 0]]``, so
+  ``Φ = [[e^{XΔt}, Ψ Y], [0, I]]`` with ``Ψ = ∫₀^Δt e^{Xs} ds``; both come from one power
+  series of ``XΔt`` (9×9, block structure: the θ rows only see θ), truncated adaptively when a
+  term falls below 1e-17;
+* ``Qd`` by the series ``Σₙ Qₙ Δt^{n+1}/(n+1)!``, ``Q₀ = Ḡ Qc Ḡᵀ``, ``Q_{n+1} = F̄Qₙ + QₙF̄ᵀ``,
+  split the same way (the bias rows/columns close in terms of ``Ψ₂ = ∫∫ e^{Xs}``), truncated when
+  a term falls below 1e-17 of the sum;
+* for large ``‖XΔt‖`` (> 0.5, e.g. dt = 0.1 s with fast rotation) scaling and squaring:
+  the step is split into 2^s sub-steps and recombined (``Qd ← Qd + Φ Qd Φᵀ``, ``Φ ← Φ²``);
+* ``P_II ← Φ P_II Φᵀ + Qd`` and ``Φ_acc ← Φ Φ_acc`` with explicit loops over the non-zero
+  columns of Φ (no BLAS call in the kernel, so no threading pitfall).
+
+``phi="taylorN"`` is supported (Φ truncated at order N, Qd still Van Loan, as the reference).
+Gravity: constant vectors and :class:`eskf.earth.Wgs84Gravitation` (gradient by complex step,
+like the reference). Everything else — the ``quat0``/``quat1`` integrators, the
+``trapezoid``/``taylor3``/``phi_q_phi``/``simple`` discretisations, other gravity models or a
+non-diagonal ``Qc`` — falls back to the reference loop (see :func:`supported`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .earth import ConstantGravity, Wgs84Gravitation
+
+__all__ = ["supported", "frame_params", "run_kernel", "predict_kernel", "INTEGRATOR_IDS"]
+
+INTEGRATOR_IDS = {"euler": 0, "midpoint": 1, "trapezoid": 2, "rk4": 3}
+
+_PHI_TOL = 1e-17
+_QD_TOL = 1e-17
+_MAX_TERMS = 40
+_SCALE_NORM = 0.5
+# contraction/reassociation only: no 'nnan'/'ninf' (NaNs must propagate to the health check)
+_FM = {"contract", "reassoc", "nsz", "arcp"}
+
+
+def frame_params(frame):
+    """``(omega_G (3,), rotating, gmode, gvec (3,), gpar (3,))`` or ``None`` if unsupported."""
+    grav = frame.gravity
+    omega_G = np.array(frame.omega_G, dtype=float)
+    rotating = bool(np.any(omega_G != 0.0))
+    if type(grav) is ConstantGravity:
+        return omega_G, rotating, 0, np.array(grav.vector, dtype=float), np.zeros(3)
+    if type(grav) is Wgs84Gravitation:
+        return omega_G, rotating, 1, np.zeros(3), np.array([grav.gm, grav.a, grav.j2], dtype=float)
+    return None
+
+
+def supported(prop) -> str | None:
+    """``None`` if the kernel handles this propagator's options, else the reason it does not."""
+    if prop.integrator not in INTEGRATOR_IDS:
+        return f"integrator {prop.integrator!r}"
+    if prop.discretization != "van_loan":
+        return f"discretization {prop.discretization!r}"
+    Qc = np.asarray(prop._Qc)
+    if np.count_nonzero(Qc - np.diag(np.diag(Qc))):
+        return "non-diagonal Qc"
+    if frame_params(prop.frame) is None:
+        return f"gravity model {type(prop.frame.gravity).__name__}"
+    return None
+
+
+# ----------------------------------------------------------------------------- frame model
+@njit(cache=True, fastmath=_FM, inline="always")
+def _rot(q, C):
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    d = 2.0 * w * w - 1.0
+    C[0, 0] = d + 2.0 * x * x
+    C[0, 1] = 2.0 * w * z + 2.0 * x * y
+    C[0, 2] = -2.0 * w * y + 2.0 * x * z
+    C[1, 0] = -2.0 * w * z + 2.0 * y * x
+    C[1, 1] = d + 2.0 * y * y
+    C[1, 2] = 2.0 * w * x + 2.0 * y * z
+    C[2, 0] = 2.0 * w * y + 2.0 * z * x
+    C[2, 1] = -2.0 * w * x + 2.0 * z * y
+    C[2, 2] = d + 2.0 * z * z
+
+
+@njit(cache=True, fastmath=_FM)
+def _wgs_at(x, y, z, gm, a, j2):
+    r2 = x * x + y * y + z * z
+    r = np.sqrt(r2)
+    k = -gm / (r2 * r)
+    c = 1.5 * j2 * a * a / r2
+    zz = z * z / r2
+    fxy = k * (1.0 + c * (1.0 - 5.0 * zz))
+    fz = k * (1.0 + c * (3.0 - 5.0 * zz))
+    return fxy * x, fxy * y, fz * z
+
+
+@njit(cache=True, fastmath=_FM)
+def _gravity(p, gmode, gvec, gpar, g):
+    if gmode == 0:
+        g[0], g[1], g[2] = gvec[0], gvec[1], gvec[2]
+    else:
+        g[0], g[1], g[2] = _wgs_at(p[0], p[1], p[2], gpar[0], gpar[1], gpar[2])
+
+
+@njit(cache=True, fastmath=_FM)
+def _gravity_gradient(p, gpar, J):
+    """∂g/∂p by complex step (h = 1e-20 |p|), as :meth:`Wgs84Gravitation.gradient`."""
+    nrm = np.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
+    h = 1e-20 * max(nrm, 1.0)
+    for j in range(3):
+        x = complex(p[0], 0.0)
+        y = complex(p[1], 0.0)
+        z = complex(p[2], 0.0)
+        if j == 0:
+            x = complex(p[0], h)
+        elif j == 1:
+            y = complex(p[1], h)
+        else:
+            z = complex(p[2], h)
+        gx, gy, gz = _wgs_at(x, y, z, gpar[0], gpar[1], gpar[2])
+        J[0, j] = gx.imag / h
+        J[1, j] = gy.imag / h
+        J[2, j] = gz.imag / h
+
+
+@njit(cache=True, fastmath=_FM)
+def _deriv(q, v, p, bg, ba, w, a, wG, rotating, gmode, gvec, gpar, C, g, dq, dv):
+    """q̇ = ½Ω(ω̂)q and v̇ (frames.FrameModel.nominal_derivative)."""
+    _rot(q, C)
+    w0 = w[0] - bg[0]
+    w1 = w[1] - bg[1]
+    w2 = w[2] - bg[2]
+    a0 = a[0] - ba[0]
+    a1 = a[1] - ba[1]
+    a2 = a[2] - ba[2]
+    _gravity(p, gmode, gvec, gpar, g)
+    for i in range(3):
+        dv[i] = C[0, i] * a0 + C[1, i] * a1 + C[2, i] * a2 + g[i]
+    if rotating:
+        w0 -= C[0, 0] * wG[0] + C[0, 1] * wG[1] + C[0, 2] * wG[2]
+        w1 -= C[1, 0] * wG[0] + C[1, 1] * wG[1] + C[1, 2] * wG[2]
+        w2 -= C[2, 0] * wG[0] + C[2, 1] * wG[1] + C[2, 2] * wG[2]
+        # -2 ωG×v - ωG×(ωG×p)
+        cx = wG[1] * p[2] - wG[2] * p[1]
+        cy = wG[2] * p[0] - wG[0] * p[2]
+        cz = wG[0] * p[1] - wG[1] * p[0]
+        dv[0] -= 2.0 * (wG[1] * v[2] - wG[2] * v[1]) + (wG[1] * cz - wG[2] * cy)
+        dv[1] -= 2.0 * (wG[2] * v[0] - wG[0] * v[2]) + (wG[2] * cx - wG[0] * cz)
+        dv[2] -= 2.0 * (wG[0] * v[1] - wG[1] * v[0]) + (wG[0] * cy - wG[1] * cx)
+    x, y, z, s = q[0], q[1], q[2], q[3]
+    # Ω(w) q = [-w×qv + w q4 ; -w·qv]
+    dq[0] = 0.5 * (-(w1 * z - w2 * y) + w0 * s)
+    dq[1] = 0.5 * (-(w2 * x - w0 * z) + w1 * s)
+    dq[2] = 0.5 * (-(w0 * y - w1 * x) + w2 * s)
+    dq[3] = -0.5 * (w0 * x + w1 * y + w2 * z)
+
+
+@njit(cache=True, fastmath=_FM)
+def _step(q, v, p, bg, ba, u0, um, u1, dt, method, wG, rotating, gmode, gvec, gpar, wk):
+    """One nominal step in place (integrators.integrate_step); wk: (16, 4) scratch."""
+    C = wk[0:3, 0:3]
+    g = wk[3, 0:3]
+    k1q, k2q, k3q, k4q = wk[4], wk[5], wk[6], wk[7]
+    k1v, k2v, k3v, k4v = wk[8, 0:3], wk[9, 0:3], wk[10, 0:3], wk[11, 0:3]
+    qs = wk[12]
+    vs = wk[13, 0:3]
+    ps = wk[14, 0:3]
+    w0, a0 = u0[0:3], u0[3:6]
+    wm, am = um[0:3], um[3:6]
+    w1, a1 = u1[0:3], u1[3:6]
+    _deriv(q, v, p, bg, ba, w0, a0, wG, rotating, gmode, gvec, gpar, C, g, k1q, k1v)
+    if method == 3:
+        h = 0.5 * dt
+        for i in range(4):
+            qs[i] = q[i] + h * k1q[i]
+        for i in range(3):
+            vs[i] = v[i] + h * k1v[i]
+            ps[i] = p[i] + h * v[i]
+        _deriv(qs, vs, ps, bg, ba, wm, am, wG, rotating, gmode, gvec, gpar, C, g, k2q, k2v)
+        # k2p = vs (k1 velocity stage)
+        k2p0, k2p1, k2p2 = vs[0], vs[1], vs[2]
+        for i in range(4):
+            qs[i] = q[i] + h * k2q[i]
+        for i in range(3):
+            ps[i] = p[i] + h * vs[i]
+        for i in range(3):
+            vs[i] = v[i] + h * k2v[i]
+        _deriv(qs, vs, ps, bg, ba, wm, am, wG, rotating, gmode, gvec, gpar, C, g, k3q, k3v)
+        k3p0, k3p1, k3p2 = vs[0], vs[1], vs[2]
+        for i in range(4):
+            qs[i] = q[i] + dt * k3q[i]
+        ps[0] = p[0] + dt * k3p0
+        ps[1] = p[1] + dt * k3p1
+        ps[2] = p[2] + dt * k3p2
+        for i in range(3):
+            vs[i] = v[i] + dt * k3v[i]
+        _deriv(qs, vs, ps, bg, ba, w1, a1, wG, rotating, gmode, gvec, gpar, C, g, k4q, k4v)
+        s = dt / 6.0
+        k4p = (vs[0], vs[1], vs[2])
+        k2p = (k2p0, k2p1, k2p2)
+        k3p = (k3p0, k3p1, k3p2)
+        for i in range(4):
+            q[i] = q[i] + s * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])
+        for i in range(3):
+            pi = p[i] + s * (v[i] + 2.0 * k2p[i] + 2.0 * k3p[i] + k4p[i])
+            v[i] = v[i] + s * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+            p[i] = pi
+    elif method == 0:
+        for i in range(4):
+            q[i] = q[i] + dt * k1q[i]
+        for i in range(3):
+            p[i] = p[i] + dt * v[i]
+            v[i] = v[i] + dt * k1v[i]
+    elif method == 1:
+        h = 0.5 * dt
+        for i in range(4):
+            qs[i] = q[i] + h * k1q[i]
+        for i in range(3):
+            vs[i] = v[i] + h * k1v[i]
+            ps[i] = p[i] + h * v[i]
+        _deriv(qs, vs, ps, bg, ba, wm, am, wG, rotating, gmode, gvec, gpar, C, g, k2q, k2v)
+        for i in range(4):
+            q[i] = q[i] + dt * k2q[i]
+        for i in range(3):
+            p[i] = p[i] + dt * vs[i]
+            v[i] = v[i] + dt * k2v[i]
+    else:  # trapezoid (Heun)
+        for i in range(4):
+            qs[i] = q[i] + dt * k1q[i]
+        for i in range(3):
+            vs[i] = v[i] + dt * k1v[i]
+            ps[i] = p[i] + dt * v[i]
+        _deriv(qs, vs, ps, bg, ba, w1, a1, wG, rotating, gmode, gvec, gpar, C, g, k2q, k2v)
+        h = 0.5 * dt
+        for i in range(4):
+            q[i] = q[i] + h * (k1q[i] + k2q[i])
+        for i in range(3):
+            p[i] = p[i] + h * (v[i] + vs[i])
+            v[i] = v[i] + h * (k1v[i] + k2v[i])
+    n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for i in range(4):
+        q[i] = q[i] / n
+
+
+@njit(cache=True, fastmath=_FM)
+def _jac(q, p, bg, ba, u, gmode, gpar, C, M, CT, GR):
+    """Varying blocks of F, G at one node: M = Cᵀ⌊(a−b_a)×⌋, CT = Cᵀ, GR = ∂g/∂p."""
+    _rot(q, C)
+    a0 = u[3] - ba[0]
+    a1 = u[4] - ba[1]
+    a2 = u[5] - ba[2]
+    for i in range(3):
+        CT[i, 0] = C[0, i]
+        CT[i, 1] = C[1, i]
+        CT[i, 2] = C[2, i]
+    for i in range(3):
+        # row i of Cᵀ times skew(a): [c1*a2 - c2*a1, c2*a0 - c0*a2, c0*a1 - c1*a0]
+        c0, c1, c2 = CT[i, 0], CT[i, 1], CT[i, 2]
+        M[i, 0] = c1 * a2 - c2 * a1
+        M[i, 1] = c2 * a0 - c0 * a2
+        M[i, 2] = c0 * a1 - c1 * a0
+    if gmode == 1:
+        _gravity_gradient(p, gpar, GR)
+
+
+# --------------------------------------------------------------------- discretisation
+_XI = (0, 1, 2, 6, 7, 8, 12, 13, 14)
+
+
+@njit(cache=True, fastmath=_FM)
+def _series(Xd, nz, nnz, Dbar, qc, h, phi_order, Phi, Qd, w9):
+    """Φ (15×15) and Qd (15×15) of the interval from Xd = X h (9×9) and D̄ (= F̄[v, b_a])."""
+    T = w9[0]
+    Tn = w9[1]
+    Phx = w9[2]
+    Psi = w9[3]
+    Psi2 = w9[4]
+    S = w9[5]
+    Sn = w9[6]
+    V = w9[7]
+    Vn = w9[8]
+    Qx = w9[9]
+    # --- Φ and Ψ from the powers T_k = Xd^k / k!
+    for i in range(9):
+        for j in range(9):
+            T[i, j] = 0.0
+        T[i, i] = 1.0
+    for i in range(9):
+        for j in range(9):
+            Phx[i, j] = T[i, j]
+            Psi[i, j] = T[i, j] * h
+            Psi2[i, j] = T[i, j] * (0.5 * h * h)
+    exact = phi_order <= 0
+    # without Earth rate and gravity gradient, (Xd)^k for k >= 2 only has its θ columns
+    local = nnz[3] == 3
+    k = 1
+    ncol = 9
+    while k < _MAX_TERMS:
+        amax = 0.0
+        inv = 1.0 / k
+        if local and k >= 2:
+            ncol = 3
+        for i in range(9):
+            for j in range(ncol):
+                Tn[i, j] = 0.0
+            for m in range(nnz[i]):
+                c = nz[i, m]
+                f = Xd[i, c] * inv
+                for j in range(ncol):
+                    Tn[i, j] += f * T[c, j]
+        if ncol == 3:
+            for i in range(9):
+                for j in range(3, 9):
+                    Tn[i, j] = 0.0
+        for i in range(9):
+            for j in range(9):
+                x = Tn[i, j]
+                T[i, j] = x
+                if abs(x) > amax:
+                    amax = abs(x)
+        f1 = h / (k + 1)
+        f2 = h * h / ((k + 1) * (k + 2))
+        use_phi = exact or k <= phi_order
+        use_psi = exact or k <= phi_order - 1
+        for i in range(9):
+            for j in range(9):
+                x = T[i, j]
+                if use_phi:
+                    Phx[i, j] += x
+                if use_psi:
+                    Psi[i, j] += x * f1
+                Psi2[i, j] += x * f2
+        if amax < _PHI_TOL and (exact or k >= phi_order):
+            break
+        k += 1
+    # --- assemble Φ
+    for i in range(15):
+        for j in range(15):
+            Phi[i, j] = 0.0
+    for i in range(9):
+        ii = _XI[i]
+        for j in range(9):
+            Phi[ii, _XI[j]] = Phx[i, j]
+        for j in range(3):
+            # Φ[x, b_g] = -Ψ[:, θ];  Φ[x, b_a] = Ψ[:, v] D̄
+            Phi[ii, 3 + j] = -Psi[i, j]
+            Phi[ii, 9 + j] = Psi[i, 3] * Dbar[0, j] + Psi[i, 4] * Dbar[1, j] + Psi[i, 5] * Dbar[2, j]
+    for j in range(3):
+        Phi[3 + j, 3 + j] = 1.0
+        Phi[9 + j, 9 + j] = 1.0
+    # --- Qd_xx by the series: Ŝ_{n+1} = (Xd Ŝ_n + (Xd Ŝ_n)ᵀ)/(n+2) + V̂_n + V̂_nᵀ
+    for i in range(9):
+        for j in range(9):
+            S[i, j] = 0.0
+            V[i, j] = 0.0
+    for j in range(3):
+        S[j, j] = qc[j] * h
+    for i in range(3):
+        for j in range(3):
+            x = 0.0
+            for m in range(3):
+                x += Dbar[i, m] * qc[6 + m] * Dbar[j, m]
+            S[3 + i, 3 + j] = x * h
+    # V̂_1 = Q̃ h³/6 with Q̃ = Y Qbb Yᵀ = diag(q_bg, D̄ diag(q_ba) D̄ᵀ, 0) (bias random walks)
+    h3 = h * h * h / 6.0
+    for i in range(3):
+        V[i, i] = qc[3 + i] * h3
+        for j in range(3):
+            x = 0.0
+            for m in range(3):
+                x += Dbar[i, m] * qc[9 + m] * Dbar[j, m]
+            V[3 + i, 3 + j] = x * h3
+    for i in range(9):
+        for j in range(9):
+            Qx[i, j] = S[i, j]
+    qmax = 0.0
+    for i in range(9):
+        if abs(Qx[i, i]) > qmax:
+            qmax = abs(Qx[i, i])
+    n = 0
+    have_v = True
+    while n < _MAX_TERMS:
+        inv = 1.0 / (n + 2)
+        # Sn = Xd S
+        for i in range(9):
+            for j in range(9):
+                Sn[i, j] = 0.0
+            for m in range(nnz[i]):
+                c = nz[i, m]
+                f = Xd[i, c]
+                for j in range(9):
+                    Sn[i, j] += f * S[c, j]
+        smax = 0.0
+        for i in range(9):
+            for j in range(i + 1):
+                x = (Sn[i, j] + Sn[j, i]) * inv
+                if n >= 1 and have_v:
+                    x += V[i, j] + V[j, i]
+                S[i, j] = x
+                S[j, i] = x
+                if abs(x) > smax:
+                    smax = abs(x)
+        for i in range(9):
+            for j in range(9):
+                Qx[i, j] += S[i, j]
+        vmax = 0.0
+        if n >= 1 and have_v:
+            # V̂_{n+1} = Xd V̂_n / (n+3)
+            invv = 1.0 / (n + 3)
+            for i in range(9):
+                for j in range(9):
+                    Vn[i, j] = 0.0
+                for m in range(nnz[i]):
+                    c = nz[i, m]
+                    f = Xd[i, c] * invv
+                    for j in range(9):
+                        Vn[i, j] += f * V[c, j]
+            for i in range(9):
+                for j in range(9):
+                    x = Vn[i, j]
+                    V[i, j] = x
+                    if abs(x) > vmax:
+                        vmax = abs(x)
+            if vmax <= _QD_TOL * qmax:
+                have_v = False
+        for i in range(9):
+            if abs(Qx[i, i]) > qmax:
+                qmax = abs(Qx[i, i])
+        if n >= 2 and smax <= _QD_TOL * qmax and (not have_v or vmax <= _QD_TOL * qmax):
+            break
+        n += 1
+    # --- assemble Qd
+    for i in range(15):
+        for j in range(15):
+            Qd[i, j] = 0.0
+    for i in range(9):
+        ii = _XI[i]
+        for j in range(9):
+            Qd[ii, _XI[j]] = Qx[i, j]
+        for j in range(3):
+            # Qd[x, b] = Ψ₂ Y Qbb: b_g column -Ψ₂[:, θ] q_bg, b_a column Ψ₂[:, v] D̄ q_ba
+            xg = -Psi2[i, j] * qc[3 + j]
+            xa = (Psi2[i, 3] * Dbar[0, j] + Psi2[i, 4] * Dbar[1, j] + Psi2[i, 5] * Dbar[2, j]) * qc[9 + j]
+            Qd[ii, 3 + j] = xg
+            Qd[3 + j, ii] = xg
+            Qd[ii, 9 + j] = xa
+            Qd[9 + j, ii] = xa
+    for j in range(3):
+        Qd[3 + j, 3 + j] = qc[3 + j] * h
+        Qd[9 + j, 9 + j] = qc[9 + j] * h
+
+
+@njit(cache=True, fastmath=_FM)
+def _mm15(A, B, out):
+    for i in range(15):
+        for j in range(15):
+            out[i, j] = 0.0
+        for m in range(15):
+            f = A[i, m]
+            if f != 0.0:
+                for j in range(15):
+                    out[i, j] += f * B[m, j]
+
+
+@njit(cache=True, fastmath=_FM)
+def _discretize(Ab, Bb, Db, Kb, Wb, rotating, grad, qc, dt, phi_order, Phi, Qd, Xd, nz, nnz, w9, w15):
+    """Build Xd from the averaged blocks and discretise (scaling and squaring if needed)."""
+    # norm of X dt (max abs row sum over the 9 dynamic rows, plus the bias coupling)
+    nrm = 0.0
+    for i in range(3):
+        r0 = 1.0 + abs(Ab[i, 0]) + abs(Ab[i, 1]) + abs(Ab[i, 2])
+        r1 = abs(Bb[i, 0]) + abs(Bb[i, 1]) + abs(Bb[i, 2]) + abs(Db[i, 0]) + abs(Db[i, 1]) + abs(Db[i, 2])
+        if rotating or grad:
+            for j in range(3):
+                r1 += abs(Kb[i, j]) + abs(Wb[i, j])
+        nrm = max(nrm, r0, r1, 1.0)
+    nrm *= dt
+    s = 0
+    while nrm > _SCALE_NORM and s < 60:
+        nrm *= 0.5
+        s += 1
+    h = dt / (2.0**s)
+    for i in range(9):
+        for j in range(9):
+            Xd[i, j] = 0.0
+    for i in range(3):
+        for j in range(3):
+            Xd[i, j] = Ab[i, j] * h
+            Xd[3 + i, j] = Bb[i, j] * h
+            if rotating or grad:
+                Xd[3 + i, 3 + j] = Wb[i, j] * h
+                Xd[3 + i, 6 + j] = Kb[i, j] * h
+        Xd[6 + i, 3 + i] = h
+    _series(Xd, nz, nnz, Db, qc, h, phi_order if s == 0 else 0, Phi, Qd, w9)
+    if s:
+        T1 = w15[0]
+        T2 = w15[1]
+        for _ in range(s):
+            # Qd ← Qd + Φ Qd Φᵀ ; Φ ← Φ Φ
+            _mm15(Phi, Qd, T1)
+            for i in range(15):
+                for j in range(15):
+                    x = 0.0
+                    for m in range(15):
+                        x += T1[i, m] * Phi[j, m]
+                    T2[i, j] = x
+            for i in range(15):
+                for j in range(15):
+                    Qd[i, j] += 0.5 * (T2[i, j] + T2[j, i])
+            _mm15(Phi, Phi, T1)
+            for i in range(15):
+                for j in range(15):
+                    Phi[i, j] = T1[i, j]
+        if phi_order > 0:
+            # Φ itself must be the order-N Taylor polynomial of F̄ dt: recompute at full dt
+            Fd = w15[2]
+            for i in range(15):
+                for j in range(15):
+                    Fd[i, j] = 0.0
+            for i in range(9):
+                for j in range(9):
+                    Fd[_XI[i], _XI[j]] = Xd[i, j] * (2.0**s)
+            for i in range(3):
+                Fd[i, 3 + i] = -dt
+                for j in range(3):
+                    Fd[6 + i, 9 + j] = Db[i, j] * dt
+            for i in range(15):
+                for j in range(15):
+                    T1[i, j] = 0.0
+                    Phi[i, j] = 0.0
+                T1[i, i] = 1.0
+                Phi[i, i] = 1.0
+            for k in range(1, phi_order + 1):
+                _mm15(Fd, T1, T2)
+                for i in range(15):
+                    for j in range(15):
+                        T1[i, j] = T2[i, j] / k
+                        Phi[i, j] += T1[i, j]
+
+
+# ---------------------------------------------------------------------- the batch loop
+@njit(cache=True, fastmath=_FM)
+def _sandwich(Phi, rows_nz, rows_n, P, Qd, T1, T2):
+    """P ← sym(Φ P Φᵀ + Qd) with loops over the non-zero columns of each row of Φ."""
+    # T1 = Φ P
+    for i in range(15):
+        for j in range(15):
+            T1[i, j] = 0.0
+        for m in range(rows_n[i]):
+            c = rows_nz[i, m]
+            f = Phi[i, c]
+            for j in range(15):
+                T1[i, j] += f * P[c, j]
+    # T2 = T1ᵀ
+    for i in range(15):
+        for j in range(15):
+            T2[i, j] = T1[j, i]
+    # P = Φ T2 + Qd  (= Φ P Φᵀ + Qd)
+    for i in range(15):
+        for j in range(15):
+            T1[i, j] = Qd[i, j]
+        for m in range(rows_n[i]):
+            c = rows_nz[i, m]
+            f = Phi[i, c]
+            for j in range(15):
+                T1[i, j] += f * T2[c, j]
+    for i in range(15):
+        for j in range(i + 1):
+            x = 0.5 * (T1[i, j] + T1[j, i])
+            P[i, j] = x
+            P[j, i] = x
+
+
+@njit(cache=True, fastmath=_FM)
+def _acc(Phi, rows_nz, rows_n, A, T1):
+    """A ← Φ A."""
+    for i in range(15):
+        for j in range(15):
+            T1[i, j] = 0.0
+        for m in range(rows_n[i]):
+            c = rows_nz[i, m]
+            f = Phi[i, c]
+            for j in range(15):
+                T1[i, j] += f * A[c, j]
+    for i in range(15):
+        for j in range(15):
+            A[i, j] = T1[i, j]
+
+
+@njit(cache=True, fastmath=_FM)
+def run_kernel(
+    tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, rotating, gmode, gvec, gpar,
+    method, hold, phi_order, record, hq, hv, hp, hPd, hP,
+):
+    """Propagate q, v, p (in place) and P (15×15, in place); return Φ_acc (15×15).
+
+    record: 0 nothing, 1 states + diag(P), 2 also full P, into hq (M,4), hv, hp (M,3),
+    hPd (M,15), hP (M,15,15).
+    """
+    grad = gmode == 1
+    M = tau.shape[0]
+    # non-zero pattern of the rows of Xd (9x9): θ rows see θ; v rows θ (+v, p if rotating/grad);
+    # p rows see v
+    nz = np.zeros((9, 9), dtype=np.int64)
+    nnz = np.zeros(9, dtype=np.int64)
+    for i in range(3):
+        nnz[i] = 3
+        for j in range(3):
+            nz[i, j] = j
+        if rotating or grad:
+            nnz[3 + i] = 9
+            for j in range(9):
+                nz[3 + i, j] = j
+        else:
+            nnz[3 + i] = 3
+            for j in range(3):
+                nz[3 + i, j] = j
+        nnz[6 + i] = 1
+        nz[6 + i, 0] = 3 + i
+    # non-zero columns of the rows of Φ (15x15)
+    rows_nz = np.zeros((15, 15), dtype=np.int64)
+    rows_n = np.zeros(15, dtype=np.int64)
+    for i in range(15):
+        if i < 3:
+            for j in range(6):
+                rows_nz[i, j] = j
+            rows_n[i] = 6
+        elif (3 <= i < 6) or (9 <= i < 12):
+            rows_nz[i, 0] = i
+            rows_n[i] = 1
+        elif 6 <= i < 9 and not (rotating or grad):
+            for j in range(12):
+                rows_nz[i, j] = j
+            rows_n[i] = 12
+        else:
+            for j in range(15):
+                rows_nz[i, j] = j
+            rows_n[i] = 15
+    wk = np.zeros((16, 4))
+    w9 = np.zeros((10, 9, 9))
+    w15 = np.zeros((3, 15, 15))
+    Xd = np.zeros((9, 9))
+    Phi = np.zeros((15, 15))
+    Qd = np.zeros((15, 15))
+    T1 = np.zeros((15, 15))
+    T2 = np.zeros((15, 15))
+    Phi_acc = np.eye(15)
+    C = np.zeros((3, 3))
+    M0 = np.zeros((3, 3))
+    CT0 = np.zeros((3, 3))
+    GR0 = np.zeros((3, 3))
+    M1 = np.zeros((3, 3))
+    CT1 = np.zeros((3, 3))
+    GR1 = np.zeros((3, 3))
+    Ab = np.zeros((3, 3))
+    Bb = np.zeros((3, 3))
+    Db = np.zeros((3, 3))
+    Kb = np.zeros((3, 3))
+    Wb = np.zeros((3, 3))
+    # constant blocks: W = -2⌊ωG×⌋, -⌊ωG×⌋²
+    Wb[0, 1] = 2.0 * wG[2]
+    Wb[0, 2] = -2.0 * wG[1]
+    Wb[1, 0] = -2.0 * wG[2]
+    Wb[1, 2] = 2.0 * wG[0]
+    Wb[2, 0] = 2.0 * wG[1]
+    Wb[2, 1] = -2.0 * wG[0]
+    S2 = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            S2[i, j] = wG[i] * wG[j]
+        S2[i, i] -= wG[0] * wG[0] + wG[1] * wG[1] + wG[2] * wG[2]
+    if record:
+        hq[0, :] = q
+        hv[0, :] = v
+        hp[0, :] = p
+        for i in range(15):
+            hPd[0, i] = P[i, i]
+        if record == 2:
+            hP[0] = P
+    have_f1 = False
+    for k in range(M - 1):
+        dt = tau[k + 1] - tau[k]
+        u0 = U0[k]
+        u1 = U1[k]
+        if hold or not have_f1:
+            _jac(q, p, bg, ba, u0, gmode, gpar, C, M0, CT0, GR0)
+        else:
+            for i in range(3):
+                for j in range(3):
+                    M0[i, j] = M1[i, j]
+                    CT0[i, j] = CT1[i, j]
+                    GR0[i, j] = GR1[i, j]
+        _step(q, v, p, bg, ba, u0, Um[k], u1, dt, method, wG, rotating, gmode, gvec, gpar, wk)
+        _jac(q, p, bg, ba, u1, gmode, gpar, C, M1, CT1, GR1)
+        have_f1 = True
+        # averaged blocks of F̄
+        w0 = 0.5 * ((u0[0] - bg[0]) + (u1[0] - bg[0]))
+        w1 = 0.5 * ((u0[1] - bg[1]) + (u1[1] - bg[1]))
+        w2 = 0.5 * ((u0[2] - bg[2]) + (u1[2] - bg[2]))
+        Ab[0, 1] = w2
+        Ab[0, 2] = -w1
+        Ab[1, 0] = -w2
+        Ab[1, 2] = w0
+        Ab[2, 0] = w1
+        Ab[2, 1] = -w0
+        for i in range(3):
+            for j in range(3):
+                Bb[i, j] = -0.5 * (M0[i, j] + M1[i, j])
+                Db[i, j] = -0.5 * (CT0[i, j] + CT1[i, j])
+                Kb[i, j] = -S2[i, j]
+                if grad:
+                    Kb[i, j] += 0.5 * (GR0[i, j] + GR1[i, j])
+        _discretize(Ab, Bb, Db, Kb, Wb, rotating, grad, qc, dt, phi_order, Phi, Qd, Xd, nz, nnz, w9, w15)
+        _sandwich(Phi, rows_nz, rows_n, P, Qd, T1, T2)
+        _acc(Phi, rows_nz, rows_n, Phi_acc, T1)
+        if record:
+            hq[k + 1, :] = q
+            hv[k + 1, :] = v
+            hp[k + 1, :] = p
+            for i in range(15):
+                hPd[k + 1, i] = P[i, i]
+            if record == 2:
+                hP[k + 1] = P
+    return Phi_acc
+
+
+@njit(cache=True, fastmath=_FM)
+def predict_kernel(tau, U0, Um, U1, q, v, p, bg, ba, wG, rotating, gmode, gvec, gpar, method):
+    """Covariance-free nominal integration over the nodes (q, v, p in place)."""
+    wk = np.zeros((16, 4))
+    for k in range(tau.shape[0] - 1):
+        _step(q, v, p, bg, ba, U0[k], Um[k], U1[k], tau[k + 1] - tau[k], method, wG, rotating,
+              gmode, gvec, gpar, wk)
