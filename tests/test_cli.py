@@ -55,7 +55,7 @@ def test_info_mh01(capsys):
     code, out, err = run(["info", p], capsys)
     assert code == 0, err
     assert "samples:         36820" in out
-    assert "7 junk rows (lines 36822-36828: 2 empty, 5 missing columns)" in out
+    assert "7 junk rows (lines 36822-36828: 2 empty, 4 missing columns, 1 non-numeric)" in out
     assert "rate:            200 Hz" in out
     assert "duration:        184.095 s" in out
     assert "gaps:            0" in out and "duplicates:      0" in out
@@ -80,7 +80,7 @@ def test_propagate_mh01_from_groundtruth_moving(tmp_path, capsys):
         capsys,
     )
     assert code == 0, err
-    assert "samples used 2001" in err and "7 junk rows" in err and "wall time" in err
+    assert "samples used 2001" in err and "wall time" in err
     traj = _tum(out)
     assert traj.shape[0] == 2002  # start, the 2000 samples inside, end (t0, t1 are not sample times)
     assert traj[0, 0] == pytest.approx(1403636640.0, abs=1e-9) and traj[-1, 0] == pytest.approx(1403636650.0, abs=1e-9)
@@ -269,3 +269,70 @@ def test_import_eskf_does_not_load_cli_or_io():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert "eskf.cli" not in r.stdout and "eskf.io'" not in r.stdout and "rosbags" not in r.stdout
+
+
+def test_ecef_static_alignment_on_simulated_data(tmp_path, capsys):
+    from eskf.earth import geodetic_to_ecef
+    from eskf.io.tum import read_tum
+
+    p0 = geodetic_to_ecef(np.radians(47.0), np.radians(8.0), 400.0)
+    cfg = tmp_path / "ecef.yaml"
+    cfg.write_text(
+        (CONFIGS / "sim_figure8.yaml").read_text().replace("frame: local", "frame: ecef")
+        .replace("gravity: [0.0, 0.0, -9.81]", "gravity: wgs84")
+        .replace("initial_state:", f"initial_state:\n  position: [{float(p0[0])!r}, {float(p0[1])!r}, {float(p0[2])!r}]")
+    )
+    d = tmp_path / "ecef_static"
+    code, _, err = run(["simulate", "--config", cfg, "--trajectory", "static", "--duration", "3", "--noiseless", "--out", d], capsys)
+    assert code == 0, err
+    out = tmp_path / "est.txt"
+    code, _, err = run(["propagate", d / "imu0.csv", "--config", cfg, "--init-static", "1", "--to", "+2", "--out", out], capsys)
+    assert code == 0, err
+    est = read_tum(out)
+    # aligned with the (plumb-bob) vertical and at rest: the position hardly moves in 2 s
+    assert np.linalg.norm(est.p_G[-1] - p0) < 0.01
+
+
+def _big_euroc(path, n):
+    k = np.arange(n)
+    t = 10**15 + k * 5_000_000
+    w = np.column_stack([0.01 * np.sin(k * 1e-3), 0.02 * np.ones(n), -0.01 * np.ones(n)])
+    a = np.column_stack([0.05 * np.sin(k * 2e-3), np.zeros(n), 9.81 * np.ones(n)])
+    body = "\n".join(
+        f"{ti},{x[0]:.9f},{x[1]:.9f},{x[2]:.9f},{y[0]:.9f},{y[1]:.9f},{y[2]:.9f}" for ti, x, y in zip(t, w, a, strict=True)
+    )
+    from eskf.io.euroc import EUROC_IMU_HEADER
+
+    path.write_text(EUROC_IMU_HEADER + "\n" + body + "\n")
+
+
+@pytest.mark.slow
+def test_long_stream_bounded_memory(tmp_path):
+    """Peak memory does not grow with the stream length (chunked read, propagate and write)."""
+    if not Path("/proc/self/status").exists():
+        pytest.skip("needs /proc/self/status (VmHWM) to measure peak memory")
+    # VmHWM is per address space (reset by exec), unlike ru_maxrss which would include the
+    # forked pytest parent
+    probe = (
+        "import sys; from eskf.cli import main; rc = main(sys.argv[1:]); "
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]; "
+        "print('MAXRSS', hwm, file=sys.stderr); sys.exit(rc)"
+    )
+    rss = []
+    for n in (20_000, 160_000):
+        f = tmp_path / f"imu_{n}.csv"
+        _big_euroc(f, n)
+        r = subprocess.run(
+            [sys.executable, "-c", probe, "propagate", str(f), "--config", str(CONFIGS / "sim_figure8.yaml"),
+             "--out", str(tmp_path / f"t{n}.txt"), "--covariance", str(tmp_path / f"c{n}.npz"),
+             "--covariance-kind", "diag", "--every", "10", "-q"],
+            capture_output=True, text=True, timeout=300,
+        )
+        assert r.returncode == 0, r.stderr
+        rss.append(int(r.stderr.split("MAXRSS")[1].split()[0]) / 1024.0)  # MiB (Linux: KiB)
+        f.unlink()
+    rows = sum(1 for _ in open(tmp_path / "t160000.txt")) - 1
+    assert rows == 16_001
+    d = np.load(tmp_path / "c160000.npz")
+    assert d["P_diag"].shape == (16_001, 15)
+    assert rss[1] - rss[0] < 25.0, rss  # in memory, 140k more samples would add > 50 MiB

@@ -196,3 +196,10 @@ def test_internal_error_exit_1_and_debug(tmp_path, capsys, monkeypatch):
     rc = main(["propagate", str(p), "--config", str(CFG), "--out", str(out), "--debug"])
     _, err = capsys.readouterr()
     assert rc == 1 and "Traceback" in err and not out.exists()
+
+
+def test_static_alignment_in_ecef_needs_position(tmp_path, capsys):
+    p = write_euroc(tmp_path / "imu.csv", euroc_rows(400))
+    cfg = tmp_path / "ecef.yaml"
+    cfg.write_text(CFG.read_text().replace("frame: local", "frame: ecef").replace("gravity: [0.0, 0.0, -9.81] ", "gravity: wgs84 "))
+    check_error(tmp_path, capsys, prop(p, "--init-static", "1", cfg=cfg), r"ecef\.yaml: initial_state\.position: static alignment in the ecef frame needs")

@@ -65,7 +65,8 @@ def test_euroc_mh01_real():
     assert np.all(np.diff(t) == 5_000_000)  # 10 µs quantisation: every dt exactly 5 ms
     assert [j.line for j in s.junk] == list(range(36822, 36829))
     reasons = [j.reason for j in s.junk]
-    assert reasons.count("empty") == 2 and reasons.count("missing columns") == 5
+    assert reasons.count("empty") == 2 and reasons.count("missing columns") == 4
+    assert reasons[-1] == "non-numeric"  # "Step: 0.005 = 1/200,,,,,,"
     assert "7 junk rows (lines 36822-36828" in summarize_junk(s.junk)
     assert chunks[0].line[0] == 2 and chunks[-1].line[-1] == 36821
     np.testing.assert_allclose(chunks[0].omega[0], [-0.0991347015, 0.1473057889, 0.0272271363])
@@ -202,3 +203,49 @@ def test_broad_real():
     assert nan_rows == 3268
     ok = ~np.isnan(tr.q_IG[:, 0])
     np.testing.assert_allclose(np.linalg.norm(tr.q_IG[ok], axis=1), 1.0)
+
+
+def _write_ros2_bag(path, n=50, topics=("/imu",)):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    Imu = ts.types["sensor_msgs/msg/Imu"]
+    Header = ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    V3 = ts.types["geometry_msgs/msg/Vector3"]
+    Q = ts.types["geometry_msgs/msg/Quaternion"]
+    cov = np.zeros(9)
+    with Writer(path, version=8) as w:
+        cons = [w.add_connection(t, Imu.__msgtype__, typestore=ts) for t in topics]
+        for k in range(n):
+            t_ns = 1_700_000_000_000_000_000 + k * 10_000_000 + 7
+            msg = Imu(
+                header=Header(stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="imu"),
+                orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+                orientation_covariance=cov,
+                angular_velocity=V3(x=0.1 * k, y=0.0, z=0.0),
+                angular_velocity_covariance=cov,
+                linear_acceleration=V3(x=0.0, y=0.0, z=9.81),
+                linear_acceleration_covariance=cov,
+            )
+            for c in cons:
+                w.write(c, t_ns + 1000, ts.serialize_cdr(msg, Imu.__msgtype__))
+
+
+def test_ros2_bag_roundtrip(tmp_path):
+    pytest.importorskip("rosbags")
+    bag = tmp_path / "bag2"
+    _write_ros2_bag(bag)
+    s = open_imu(bag)
+    c = s.read_all()
+    assert len(c) == 50 and s.topic == "/imu"
+    assert c.t_ns[0] == 1_700_000_000_000_000_007  # header stamp, exact
+    np.testing.assert_allclose(c.omega[:, 0], 0.1 * np.arange(50))
+    c_bag = open_imu(bag, stamp="bag").read_all()
+    assert c_bag.t_ns[0] == 1_700_000_000_000_001_007
+    two = tmp_path / "two"
+    _write_ros2_bag(two, n=5, topics=("/a", "/b"))
+    with pytest.raises(InputError, match=r"several IMU topics \['/a', '/b'\]; select one"):
+        open_imu(two).read_all()
+    assert len(open_imu(two, topic="/b").read_all()) == 5

@@ -274,7 +274,21 @@ def _initial_state(args, cfg, stream, t0_ns, time_unit):
                 "expected a static segment inside the stream",
                 file=stream.path,
             )
-        g = cfg.frame().gravity_at(np.zeros(3)) if cfg.model.frame == "local" else np.array([0, 0, -9.81])
+        pos = np.array(ic.position, float)
+        frame = cfg.frame()
+        if cfg.model.frame != "local" and np.linalg.norm(pos) < 1e5:
+            from eskf.errors import ConfigError
+
+            raise ConfigError(
+                "initial_state.position",
+                f"static alignment in the {cfg.model.frame} frame needs the IMU position [m] in that frame "
+                "(e.g. eskf.earth.geodetic_to_ecef(lat, lon, h))",
+                file=args.config,
+            )
+        wG = np.asarray(frame.omega_G, float)
+        # specific force at rest: f_G = -g(p) + ω_G × (ω_G × p); align "up" with it
+        f_G = -np.asarray(frame.gravity_at(pos), float) + np.cross(wG, np.cross(wG, pos))
+        g = -f_G
         q, bg_est, stats = static_alignment(
             seg,
             g,
@@ -283,7 +297,11 @@ def _initial_state(args, cfg, stream, t0_ns, time_unit):
             path=stream.path,
             ba=ba,
         )
-        st = NominalState(q=q, bg=bg_est, v=np.zeros(3), ba=ba, p=np.array(ic.position, float), t=0.0)
+        if np.any(wG != 0.0):  # the gyro also measures the Earth rate C(q) ω_G (yaw = 0 assumed)
+            from eskf.quaternion import quat_to_rot
+
+            bg_est = bg_est - quat_to_rot(q) @ wG
+        st = NominalState(q=q, bg=bg_est, v=np.zeros(3), ba=ba, p=pos, t=0.0)
         src = (
             f"static alignment over {stats.n} samples ({stats.duration_s:.2f} s; gyro std "
             f"{stats.gyro_std.max():.2g} rad/s, accel std {stats.accel_std.max():.2g} m/s^2)"
@@ -388,7 +406,7 @@ def cmd_propagate(args) -> int:
                     kept.append(batch)
 
             chunks = validate_chunks(
-                stream.chunks(65536),
+                stream.chunks(16384),
                 stream.path,
                 duplicates=cfg.propagation.duplicates,
                 gap_threshold_s=cfg.gap_threshold_s(),
@@ -540,6 +558,9 @@ def cmd_simulate(args) -> int:
         "rotation": lambda: sim.ConstantRotationTrajectory(),
     }
     traj = kinds[args.trajectory]()
+    if cfg is not None and cfg.model.frame in ("ecef", "inertial"):
+        # the analytic trajectory is local ENU motion placed at a geodetic origin
+        traj = sim.EcefTrajectory(traj, lat_deg=args.lat, lon_deg=args.lon, height=args.height)
     ic = cfg.initial_state if cfg is not None else None
     rec = sim.simulate_imu(
         traj,
@@ -687,6 +708,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", "-c", metavar="CONFIG", help="noise densities, frame, initial biases")
     p.add_argument("--noiseless", action="store_true", help="ignore the config's noise")
     p.add_argument("--t0", metavar="SECONDS", help="time of the first sample [s] (default 0)")
+    p.add_argument("--lat", type=float, default=47.0, help="ecef/inertial configs: origin latitude [deg] (default 47)")
+    p.add_argument("--lon", type=float, default=8.0, help="ecef/inertial configs: origin longitude [deg] (default 8)")
+    p.add_argument("--height", type=float, default=400.0, help="ecef/inertial configs: origin height [m] (default 400)")
     p.add_argument("--out", "-o", required=True, metavar="DIR", help="output directory")
     p.add_argument("--force", action="store_true", help="replace an existing output directory")
     p.set_defaults(func=cmd_simulate)

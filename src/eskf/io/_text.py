@@ -27,6 +27,14 @@ log = logging.getLogger(__name__)
 __all__ = ["DelimitedImuStream", "summarize_junk"]
 
 
+def _is_float(tok: str) -> bool:
+    try:
+        float(tok)
+        return True
+    except ValueError:
+        return False
+
+
 def summarize_junk(junk: list[JunkRow]) -> str:
     """One-line summary of junk rows, e.g. ``"7 junk rows (lines 36822-36828: 2 empty, ...)"``."""
     if not junk:
@@ -119,6 +127,9 @@ class DelimitedImuStream(ImuStream):
                 self.n_fields + 1,
                 f"row has {len(fields)} fields; expected {self.n_fields}",
             )
+        tok0 = fields[self.columns[0]].strip()
+        if tok0 and not _is_float(tok0):
+            return "non-numeric", self.columns[0] + 1, f"time stamp: expected a number, got {tok0[:40]!r}"
         for ci in self.columns:
             if not fields[ci].strip():
                 return "missing columns", ci + 1, "empty field; expected a number"
