@@ -50,9 +50,7 @@ def test_notebooks_exist():
     assert NOTEBOOKS, f"no notebooks in {NOTEBOOK_DIR}"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path, kernel_name):
+def _execute(path, kernel_name):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     nb = nbformat.read(path, as_version=4)
@@ -69,3 +67,21 @@ def test_notebook_executes(path, kernel_name):
     elapsed = time.perf_counter() - t0
     print(f"{path.name}: {elapsed:.1f} s")
     assert elapsed < BUDGET_S, f"{path.name} took {elapsed:.1f} s (budget {BUDGET_S:.0f} s)"
+    return nb
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_executes(path, kernel_name):
+    _execute(path, kernel_name)
+
+
+def test_real_data_notebook_without_data(kernel_name, monkeypatch, tmp_path):
+    """Without the shared data folder the real-data notebook finishes cleanly and says so."""
+    path = NOTEBOOK_DIR / "05_real_data.ipynb"
+    if not path.exists():
+        pytest.skip("05_real_data.ipynb not present")
+    monkeypatch.setenv("ESKF_DATA_DIR", str(tmp_path / "no-such-folder"))
+    nb = _execute(path, kernel_name)
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert "NOT FOUND" in text and "nothing was computed" in text
