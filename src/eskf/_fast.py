@@ -29,6 +29,12 @@ Gravity: constant vectors and :class:`eskf.earth.Wgs84Gravitation` (gradient by 
 like the reference). Everything else — the ``quat0``/``quat1`` integrators, the
 ``trapezoid``/``taylor3``/``phi_q_phi``/``simple`` discretisations, other gravity models or a
 non-diagonal ``Qc`` — falls back to the reference loop (see :func:`supported`).
+
+Compilation cache (``cache=True``): with an editable install the compiled code is stored in
+``src/eskf/__pycache__`` (``*.nbi``/``*.nbc``); with a wheel in ``site-packages/eskf/__pycache__``
+when writable, else numba falls back to a per-user cache directory. ``NUMBA_CACHE_DIR`` overrides
+both (checked: a fresh directory is filled on the first run and reused by the next process).
+A cold compile takes ~20–25 s on the 2-core development machine; loading the cache ~0.35 s.
 """
 
 from __future__ import annotations
