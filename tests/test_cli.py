@@ -336,3 +336,20 @@ def test_long_stream_bounded_memory(tmp_path):
     d = np.load(tmp_path / "c160000.npz")
     assert d["P_diag"].shape == (16_001, 15)
     assert rss[1] - rss[0] < 25.0, rss  # in memory, 140k more samples would add > 50 MiB
+
+
+def test_at_file_kinds(sim_dir, tmp_path, capsys):
+    from eskf.cli import _read_times
+
+    # a EuRoC state CSV (small integer ns) and an IMU CSV with a "[ns]" header
+    np.testing.assert_array_equal(_read_times(sim_dir / "groundtruth.csv")[:2], [0, 5_000_000])
+    np.testing.assert_array_equal(_read_times(sim_dir / "imu0.csv")[:2], [0, 5_000_000])
+    p = tmp_path / "t.txt"
+    p.write_text("0.25\n1.5e-1\n1403636600123456789\n")
+    np.testing.assert_array_equal(_read_times(p), [250_000_000, 150_000_000, 1403636600123456789])
+    p.write_text("time\n0.25\nsoon\n")
+    code, _, err = run(
+        ["propagate", sim_dir / "imu0.csv", "--config", CONFIGS / "sim_figure8.yaml", "--at", p, "--out", tmp_path / "o.txt"],
+        capsys,
+    )
+    assert code == 2 and "t.txt:3: column 1:" in err and not (tmp_path / "o.txt").exists()

@@ -158,16 +158,24 @@ def _first_sample_ns(stream) -> int:
 
 
 def _read_times(path) -> object:
-    """Output times from a file: first field of every non-comment row.
+    """Output times from a file.
 
-    Integers with more than 12 digits are nanoseconds (EuRoC), anything else is seconds (TUM).
+    A TUM pose file or EuRoC ground-truth state CSV gives its (exact) time stamps; otherwise the
+    first field of every non-comment row is read: nanoseconds if a header line says ``[ns]`` or
+    the value is an integer with more than 12 digits, else seconds.
     """
     import numpy as np
 
     from eskf.errors import InputError
     from eskf.io._common import parse_time_ns
+    from eskf.io.initial_state import read_pose_or_state
 
+    try:
+        return read_pose_or_state(path).t_ns
+    except InputError:
+        pass
     out = []
+    ns_header = False
     try:
         fh = open(path, encoding="utf-8", errors="replace")
     except FileNotFoundError:
@@ -175,17 +183,28 @@ def _read_times(path) -> object:
     with fh:
         for lineno, text in enumerate(fh, start=1):
             text = text.strip()
-            if not text or text.startswith("#"):
+            if not text:
                 continue
             tok = text.replace(",", " ").split()[0]
+            if text.startswith("#") or (not out and not _is_number(tok)):
+                ns_header = ns_header or "[ns]" in text
+                continue
             try:
-                unit = "ns" if tok.isdigit() and len(tok) > 12 else "s"
+                unit = "ns" if ns_header or (tok.isdigit() and len(tok) > 12) else "s"
                 out.append(parse_time_ns(tok, unit))
             except ValueError as exc:
                 raise InputError(str(exc), file=path, line=lineno, column=1) from None
     if not out:
         raise InputError("no time stamps; expected one per row (s, or integer ns)", file=path)
     return np.array(out, dtype=np.int64)
+
+
+def _is_number(tok: str) -> bool:
+    try:
+        float(tok)
+        return True
+    except ValueError:
+        return False
 
 
 def _format_seconds(ns: int) -> str:
