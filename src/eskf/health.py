@@ -31,7 +31,8 @@ class CovarianceHealth:
     psd : bool
         True when the smallest eigenvalue is ``>= -tol * max(1, largest |eigenvalue|)``.
     min_eigenvalue : float
-        Smallest eigenvalue of the checked block.
+        Smallest eigenvalue of the checked block (NaN when a Cholesky factorisation already
+        showed it positive definite, see ``exact``).
     asymmetry : float
         ``max |P - Pᵀ|`` before symmetrisation.
     negative_diagonal : tuple of int
@@ -48,7 +49,7 @@ class CovarianceHealth:
         return self.psd and not self.negative_diagonal
 
 
-def check_covariance(P, tol: float = 1e-9, where: str = "", log: bool = True) -> CovarianceHealth:
+def check_covariance(P, tol: float = 1e-9, where: str = "", log: bool = True, exact: bool = True) -> CovarianceHealth:
     """Check a covariance for symmetry and positive semi-definiteness; log a warning if it fails.
 
     Parameters
@@ -60,6 +61,10 @@ def check_covariance(P, tol: float = 1e-9, where: str = "", log: bool = True) ->
         Context for the message (e.g. ``"after propagation to t=12.3 s"``).
     log : bool
         Emit a ``logging`` warning on the ``"eskf"`` logger when the check fails.
+    exact : bool
+        ``False`` first tries a Cholesky factorisation (~10× cheaper than the eigenvalues); when it
+        succeeds P is positive definite and ``min_eigenvalue`` is reported as NaN (not computed).
+        Otherwise, or with ``True``, the eigenvalues decide.
     """
     P = np.asarray(P, dtype=float)
     asym = float(np.max(np.abs(P - P.T))) if P.size else 0.0
@@ -68,6 +73,13 @@ def check_covariance(P, tol: float = 1e-9, where: str = "", log: bool = True) ->
         if log:
             logger.warning("covariance %s contains NaN or Inf", where)
         return health
+    if not exact:
+        try:
+            np.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            pass
+        else:
+            return CovarianceHealth(True, float("nan"), asym, ())
     eig = np.linalg.eigvalsh(0.5 * (P + P.T))
     scale = max(1.0, float(np.max(np.abs(eig)))) if eig.size else 1.0
     min_eig = float(eig[0]) if eig.size else 0.0

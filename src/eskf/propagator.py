@@ -298,6 +298,8 @@ class Propagator:
         self._Qc = noise.Qc
         self.backend = backend
         self._fast = None  # resolved lazily (numba is imported on first use only)
+        self._prep = None
+        self._model_id = None
 
     def __repr__(self) -> str:
         return (
@@ -306,8 +308,10 @@ class Propagator:
         )
 
     # ------------------------------------------------------------------ nodes
-    def nodes(self, t0: float, t_end: float | None, samples: PreparedSamples):
-        """Integration nodes and inputs for ``[t0, t_end]``.
+    def nodes(self, t0: float, t_end: float | None, samples: PreparedSamples, extrapolation_limit=None):
+        """Integration nodes and inputs for ``[t0, t_end]`` (reference implementation).
+
+        ``extrapolation_limit`` overrides the propagator's limit [s] for this call.
 
         Returns
         -------
@@ -323,7 +327,7 @@ class Propagator:
         t0 = float(t0)
         if t_end < t0:
             raise CoverageError(f"t_end = {t_end!r} s is before the state time {t0!r} s")
-        lim = self.extrapolation_limit
+        lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
         if t0 < t[0] - lim or t_end > t[-1] + lim:
             raise CoverageError(
                 f"IMU samples cover [{t[0]!r}, {t[-1]!r}] s but propagation needs [{t0!r}, {t_end!r}] s"
@@ -343,23 +347,71 @@ class Propagator:
     def _check_gaps(self, tau):
         dt = np.diff(tau)
         max_dt = float(dt.max()) if dt.size else 0.0
-        if self.gap_threshold is None or self.gap_policy == "ignore" or not dt.size:
-            n_gaps = 0 if self.gap_threshold is None else int((dt > self.gap_threshold).sum())
-            return n_gaps, max_dt
+        if self.gap_threshold is None or not dt.size:
+            return 0, max_dt
         gaps = np.flatnonzero(dt > self.gap_threshold)
         if gaps.size:
-            i = int(gaps[np.argmax(dt[gaps])])
-            msg = (
-                f"{gaps.size} IMU gap(s) longer than {self.gap_threshold} s; the longest is "
-                f"{dt[i]:.6g} s from t={tau[i]!r} to t={tau[i + 1]!r} s"
-            )
-            if self.gap_policy == "error":
-                raise TimestampError(msg, index=None)
-            logger.warning(msg)
+            self._report_gaps(tau, int(gaps.size), int(gaps[np.argmax(dt[gaps])]))
         return int(gaps.size), max_dt
 
+    def _report_gaps(self, tau, n_gaps: int, i: int):
+        if self.gap_policy == "ignore":
+            return
+        msg = (
+            f"{n_gaps} IMU gap(s) longer than {self.gap_threshold} s; the longest is "
+            f"{tau[i + 1] - tau[i]:.6g} s from t={tau[i]!r} to t={tau[i + 1]!r} s"
+        )
+        if self.gap_policy == "error":
+            raise TimestampError(msg, index=None)
+        logger.warning(msg)
+
+    def _prepare(self, state_t, t_end, t, omega_m, accel_m, extrapolation_limit):
+        """Validated nodes and inputs: ``(tau, U0, Um, U1, n_used, n_dup, n_gaps, max_dt)``.
+
+        The compiled preparation when the fast path is active, else the reference functions
+        (:func:`prepare_samples`, :meth:`nodes`); both give the same nodes and inputs.
+        """
+        fast = self._fast_params()
+        if fast is False:
+            samples = prepare_samples(t, omega_m, accel_m)
+            tau, U0, Um, U1, n_used = self.nodes(state_t, t_end, samples, extrapolation_limit)
+            n_gaps, max_dt = self._check_gaps(tau)
+            return tau, U0, Um, U1, n_used, samples.n_duplicates, n_gaps, max_dt
+        prep = self._prep
+        t = np.asarray(t, dtype=float).reshape(-1)
+        w = np.asarray(omega_m, dtype=float)
+        a = np.asarray(accel_m, dtype=float)
+        if w.shape != (t.shape[0], 3) or a.shape != (t.shape[0], 3):
+            raise ValueError(
+                f"omega_m and accel_m must have shape ({t.shape[0]}, 3) to match t; got {w.shape} and {a.shape}"
+            )
+        t0 = float(state_t)
+        if t_end is None:
+            te = float(t[-1]) if t.shape[0] else t0
+        else:
+            te = float(t_end)
+        lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
+        gap = np.inf if self.gap_threshold is None else float(self.gap_threshold)
+        out_int = np.zeros(6, dtype=np.int64)
+        out_float = np.zeros(1)
+        tau, U0, Um, U1 = prep.prepare_nodes(
+            t, np.ascontiguousarray(w), np.ascontiguousarray(a), t0, te, self._model_id, lim, gap, out_int, out_float
+        )
+        status = int(out_int[0])
+        if status != prep.OK:
+            # the reference functions raise the same errors, with their messages
+            samples = prepare_samples(t, w, a)
+            self.nodes(t0, t_end, samples, extrapolation_limit)
+            raise AssertionError(f"compiled preparation disagrees with the reference (status {status})")
+        n_gaps = int(out_int[4])
+        if n_gaps:
+            self._report_gaps(tau, n_gaps, int(out_int[5]))
+        return tau, U0, Um, U1, int(out_int[3]), int(out_int[2]), n_gaps, float(out_float[0])
+
     # ------------------------------------------------------------- propagation
-    def propagate(self, state: NominalState, P, t, omega_m, accel_m, t_end=None, return_history=False):
+    def propagate(
+        self, state: NominalState, P, t, omega_m, accel_m, t_end=None, return_history=False, extrapolation_limit=None
+    ):
         """Propagate nominal state and covariance from ``state.t`` to ``t_end``.
 
         Parameters
@@ -378,34 +430,37 @@ class Propagator:
             Target time [s]; default the last sample's stamp.
         return_history : bool or {"diag", "full"}
             Also return per-node states and the IMU covariance diagonal (or full block).
+        extrapolation_limit : float, optional
+            Overrides the propagator's ``extrapolation_limit`` [s] for this call.
 
         Returns
         -------
         PropagationResult
         """
         P = np.asarray(P, dtype=float)
-        K = n_clones(P.shape[0]) if P.shape == (P.shape[0], P.shape[0]) else None
-        if K is None:
+        if P.ndim != 2 or P.shape[0] != P.shape[1]:
             raise ValueError(f"P must be square, got shape {P.shape}")
-        samples = prepare_samples(t, omega_m, accel_m)
-        tau, U0, Um, U1, n_used = self.nodes(state.t, t_end, samples)
-        n_gaps, max_dt = self._check_gaps(tau)
+        K = n_clones(P.shape[0])
+        tau, U0, Um, U1, n_used, n_dup, n_gaps, max_dt = self._prepare(
+            state.t, t_end, t, omega_m, accel_m, extrapolation_limit
+        )
         record = None if not return_history else ("full" if return_history == "full" else "diag")
 
         P_ii0 = P[:IMU_DIM, :IMU_DIM]
-        with single_threaded_blas():
-            q, v, p, P_ii, Phi_acc, hist = self._run(state, P_ii0, tau, U0, Um, U1, record)
+        q, v, p, P_ii, Phi_acc, hist = self._run(state, P_ii0, tau, U0, Um, U1, record)
+        cross = Phi_acc @ P[:IMU_DIM, IMU_DIM:] if K else None
+        Qd_acc = P_ii - Phi_acc @ P_ii0 @ Phi_acc.T
 
-        new_state = NominalState(q=q, bg=state.bg, v=v, ba=state.ba, p=p, t=tau[-1])
+        new_state = NominalState._trusted(q, np.array(state.bg), v, np.array(state.ba), p, tau[-1])
         P_out = P.copy()
         P_out[:IMU_DIM, :IMU_DIM] = P_ii
         if K:
-            cross = Phi_acc @ P[:IMU_DIM, IMU_DIM:]
             P_out[:IMU_DIM, IMU_DIM:] = cross
             P_out[IMU_DIM:, :IMU_DIM] = cross.T
-        Qd_acc = P_ii - Phi_acc @ P_ii0 @ Phi_acc.T
         Qd_acc = 0.5 * (Qd_acc + Qd_acc.T)
-        health = check_covariance(P_ii, tol=self.psd_tolerance, where=f"after propagation to t={tau[-1]!r} s")
+        health = check_covariance(
+            P_ii, tol=self.psd_tolerance, where=f"after propagation to t={tau[-1]!r} s", exact=False
+        )
         history = None
         if hist is not None:
             history = PropagationHistory(
@@ -425,7 +480,7 @@ class Propagator:
             Qd=Qd_acc,
             n_samples_used=n_used,
             n_steps=tau.shape[0] - 1,
-            n_duplicates=samples.n_duplicates,
+            n_duplicates=n_dup,
             n_gaps=n_gaps,
             max_dt=max_dt,
             health=health,
@@ -438,7 +493,7 @@ class Propagator:
             self._fast = False
             if self.backend != "reference":
                 try:
-                    from . import _fast
+                    from . import _fast, _fast_prep
                 except ImportError as exc:  # numba missing or broken
                     if self.backend == "numba":
                         raise RuntimeError(f"backend='numba' needs numba: {exc}") from exc
@@ -451,6 +506,8 @@ class Propagator:
                     return False
                 wG, rot, gmode, gvec, gpar = _fast.frame_params(self.frame)
                 phi_order = 0 if self.phi == "expm" else int(self.phi[6:])
+                self._prep = _fast_prep
+                self._model_id = _fast_prep.MODEL_IDS[self.sample_model]
                 self._fast = (
                     _fast,
                     np.ascontiguousarray(np.diag(self._Qc), dtype=float),
@@ -463,7 +520,8 @@ class Propagator:
         """One batch: the compiled kernel when available (see ``backend``), else :meth:`_run_reference`."""
         fast = self._fast_params()
         if fast is False:
-            return self._run_reference(state, P_ii, tau, U0, Um, U1, record)
+            with single_threaded_blas():
+                return self._run_reference(state, P_ii, tau, U0, Um, U1, record)
         mod, qc, wG, rot, gmode, gvec, gpar, method, hold, phi_order = fast
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)
@@ -538,14 +596,16 @@ class Propagator:
             hist["P"][i] = P_ii
 
     # ---------------------------------------------------------- pose prediction
-    def predict_pose(self, state: NominalState, t, omega_m, accel_m, t_target: float) -> NominalState:
+    def predict_pose(
+        self, state: NominalState, t, omega_m, accel_m, t_target: float, extrapolation_limit=None
+    ) -> NominalState:
         """Covariance-free prediction of the nominal state at ``t_target`` (for high-rate output).
 
         Same integrator and interpolation as :meth:`propagate`; the inputs are not modified and
-        nothing is stored, so a filter's state is unchanged.
+        nothing is stored, so a filter's state is unchanged. ``extrapolation_limit`` overrides the
+        propagator's limit [s] for this call.
         """
-        samples = prepare_samples(t, omega_m, accel_m)
-        tau, U0, Um, U1, _ = self.nodes(state.t, t_target, samples)
+        tau, U0, Um, U1, *_ = self._prepare(state.t, t_target, t, omega_m, accel_m, extrapolation_limit)
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)
         p = np.array(state.p, dtype=float)
@@ -553,11 +613,10 @@ class Propagator:
         if fast is not False:
             mod, _, wG, rot, gmode, gvec, gpar, method = fast[:8]
             mod.predict_kernel(
-                np.ascontiguousarray(tau, dtype=float), np.ascontiguousarray(U0), np.ascontiguousarray(Um),
-                np.ascontiguousarray(U1), q, v, p, np.array(state.bg, dtype=float),
+                tau, U0, Um, U1, q, v, p, np.array(state.bg, dtype=float),
                 np.array(state.ba, dtype=float), wG, rot, gmode, gvec, gpar, method,
             )
-            return NominalState(q=q, bg=state.bg, v=v, ba=state.ba, p=p, t=tau[-1])
+            return NominalState._trusted(q, np.array(state.bg), v, np.array(state.ba), p, tau[-1])
         for k in range(tau.shape[0] - 1):
             u0, um, u1 = U0[k], Um[k], U1[k]
             q, v, p = integrate_step(

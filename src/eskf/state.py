@@ -148,6 +148,21 @@ class NominalState:
         object.__setattr__(self, "t", float(self.t))
 
     @classmethod
+    def _trusted(cls, q, bg, v, ba, p, t) -> NominalState:
+        """Construct from float64 arrays the library produced (unit ``q``): skips validation.
+
+        Internal fast path of the propagator; the arrays are taken over (made read-only).
+        """
+        self = object.__new__(cls)
+        if q[3] < 0.0:
+            q = -q
+        for name, arr in (("q", q), ("bg", bg), ("v", v), ("ba", ba), ("p", p)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "t", float(t))
+        return self
+
+    @classmethod
     def identity(cls, t: float = 0.0) -> NominalState:
         """State at rest at the origin with identity attitude and zero biases."""
         return cls(q=np.array([0.0, 0.0, 0.0, 1.0]), t=t)
@@ -238,6 +253,10 @@ class ClonePose:
     def of(cls, state: NominalState) -> ClonePose:
         """The pose part of a nominal state."""
         return cls(t=state.t, q=state.q, p=state.p)
+
+    def boxminus(self, other: ClonePose) -> np.ndarray:
+        """Error ``self ⊟ other`` (6,): ``[log(q_self ⊗ q_other^-1), p_self − p_other]``."""
+        return np.concatenate([quat_log(quat_multiply(self.q, quat_inverse(other.q))), self.p - other.p])
 
     def boxplus(self, dx) -> ClonePose:
         """Inject a 6-dimensional clone error ``[δθ_c, p̃_c]``."""

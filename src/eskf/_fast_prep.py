@@ -1,0 +1,182 @@
+"""Compiled preparation of one propagation call: validation, nodes and interpolated inputs.
+
+The same computation as :func:`eskf.propagator.prepare_samples`, :meth:`Propagator.nodes` and
+:func:`eskf.propagator.interpolate_samples` (which stay the reference), in one numba function, so
+that a VIO call with ~10 samples costs microseconds instead of ~150 µs of numpy overhead.
+Imported lazily by :mod:`eskf.propagator` together with the kernel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["prepare_nodes", "MODEL_IDS"]
+
+MODEL_IDS = {"cubic": 0, "linear": 1, "hold": 2}
+
+# status codes (returned in out_int[0]); the index of the offending sample is in out_int[1]
+OK, NOT_FINITE, BACKWARDS, COVERAGE, BEFORE_STATE, EMPTY = 0, 1, 2, 3, 4, 5
+
+
+@njit(cache=True)
+def _interp(tk, uk, n, x, model, out):
+    """Interpolate the kept samples (tk (n,), uk (n, 6)) at x (clamped), into out (6,)."""
+    if n == 1:
+        for c in range(6):
+            out[c] = uk[0, c]
+        return
+    if x < tk[0]:
+        x = tk[0]
+    elif x > tk[n - 1]:
+        x = tk[n - 1]
+    # j: last index with tk[j] <= x, clipped to [0, n-2]
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if tk[mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    j = lo - 1
+    if j < 0:
+        j = 0
+    if j > n - 2:
+        j = n - 2
+    if model == 1 or n < 4:
+        w = (x - tk[j]) / (tk[j + 1] - tk[j])
+        for c in range(6):
+            out[c] = (1.0 - w) * uk[j, c] + w * uk[j + 1, c]
+        return
+    s = j - 1
+    if s < 0:
+        s = 0
+    if s > n - 4:
+        s = n - 4
+    for c in range(6):
+        out[c] = 0.0
+    for i in range(4):
+        li = 1.0
+        for m in range(4):
+            if m != i:
+                li = li * (x - tk[s + m]) / (tk[s + i] - tk[s + m])
+        for c in range(6):
+            out[c] += li * uk[s + i, c]
+
+
+@njit(cache=True)
+def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_float):
+    """Validate samples and build the nodes of ``[t0, t_end]``.
+
+    Returns ``(tau (M,), U0, Um, U1 (M-1, 6))``; ``out_int = [status, index, n_dup, n_used, n_gaps,
+    i_longest_gap]``, ``out_float = [max_dt]``. On a non-OK status the arrays are empty.
+    """
+    n = t.shape[0]
+    e1 = np.empty(0)
+    e2 = np.empty((0, 6))
+    if n == 0:
+        out_int[0] = EMPTY
+        return e1, e2, e2, e2
+    for i in range(n):
+        ok = np.isfinite(t[i])
+        for c in range(3):
+            ok = ok and np.isfinite(w[i, c]) and np.isfinite(a[i, c])
+        if not ok:
+            out_int[0] = NOT_FINITE
+            out_int[1] = i
+            return e1, e2, e2, e2
+    keep = np.empty(n, dtype=np.int64)
+    nk = 1
+    keep[0] = 0
+    for i in range(1, n):
+        d = t[i] - t[i - 1]
+        if d < 0.0:
+            out_int[0] = BACKWARDS
+            out_int[1] = i
+            return e1, e2, e2, e2
+        if d > 0.0:
+            keep[nk] = i
+            nk += 1
+    out_int[2] = n - nk
+    tk = np.empty(nk)
+    uk = np.empty((nk, 6))
+    for r in range(nk):
+        i = keep[r]
+        tk[r] = t[i]
+        for c in range(3):
+            uk[r, c] = w[i, c]
+            uk[r, 3 + c] = a[i, c]
+    if t_end < t0:
+        out_int[0] = BEFORE_STATE
+        return e1, e2, e2, e2
+    if t0 < tk[0] - lim or t_end > tk[nk - 1] + lim:
+        out_int[0] = COVERAGE
+        return e1, e2, e2, e2
+    n_in = 0
+    for r in range(nk):
+        if tk[r] > t0 and tk[r] < t_end:
+            n_in += 1
+    out_int[3] = n_in
+    M = n_in + 2 if t_end > t0 else 1
+    tau = np.empty(M)
+    tau[0] = t0
+    if M > 1:
+        m = 1
+        for r in range(nk):
+            if tk[r] > t0 and tk[r] < t_end:
+                tau[m] = tk[r]
+                m += 1
+        tau[M - 1] = t_end
+    U0 = np.empty((M - 1, 6))
+    Um = np.empty((M - 1, 6))
+    U1 = np.empty((M - 1, 6))
+    max_dt = 0.0
+    n_gaps = 0
+    i_gap = -1
+    longest = -1.0
+    for k in range(M - 1):
+        d = tau[k + 1] - tau[k]
+        if d > max_dt:
+            max_dt = d
+        if d > gap_threshold:
+            n_gaps += 1
+            if d > longest:
+                longest = d
+                i_gap = k
+    out_int[4] = n_gaps
+    out_int[5] = i_gap
+    out_float[0] = max_dt
+    if model == 2:
+        for k in range(M - 1):
+            # last kept sample with tk <= tau[k] (clipped to 0)
+            lo, hi = 0, nk
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if tk[mid] <= tau[k]:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            j = lo - 1
+            if j < 0:
+                j = 0
+            for c in range(6):
+                U0[k, c] = uk[j, c]
+                Um[k, c] = uk[j, c]
+                U1[k, c] = uk[j, c]
+        return tau, U0, Um, U1
+    buf = np.empty(6)
+    for k in range(M - 1):
+        if k == 0:
+            _interp(tk, uk, nk, tau[0], model, buf)
+            for c in range(6):
+                U0[0, c] = buf[c]
+        else:
+            for c in range(6):
+                U0[k, c] = U1[k - 1, c]
+        _interp(tk, uk, nk, 0.5 * (tau[k] + tau[k + 1]), model, buf)
+        for c in range(6):
+            Um[k, c] = buf[c]
+        _interp(tk, uk, nk, tau[k + 1], model, buf)
+        for c in range(6):
+            U1[k, c] = buf[c]
+    return tau, U0, Um, U1
