@@ -14,8 +14,10 @@ from .clones import augment_clone, clone_jacobian, remove_clone
 from .discretize import discretize, phi_matrix
 from .earth import ConstantGravity, Wgs84Gravitation
 from .errors import ConfigError, CoverageError, EskfError, InputError, TimestampError
+from .filter import Filter, FilterCounters
 from .frames import EcefFrame, FrameModel, InertialFrame, LocalFrame
 from .health import CovarianceHealth, check_covariance, symmetrize
+from .hooks import PoseUpdate, RelativePoseUpdate
 from .integrators import INTEGRATORS, integrate_step
 from .noise import ImuNoise
 from .propagator import PropagationHistory, PropagationResult, Propagator
@@ -89,9 +91,9 @@ __all__ = [
     "BA", "BG", "CLONE_DIM", "ERROR_BLOCKS", "IMU_DIM", "NOISE_DIM", "P_BLOCK", "THETA", "V",
     "CircleTrajectory", "ClonePose", "ConfigError", "ConstantGravity", "ConstantRotationTrajectory",
     "CovarianceHealth", "CoverageError", "EcefFrame", "EcefTrajectory", "EskfError",
-    "FigureEightTrajectory", "FrameModel", "INTEGRATORS", "ImuNoise", "ImuRecording",
-    "InertialFrame", "InputError", "LocalFrame", "Measurement", "NominalState", "PositionUpdate",
-    "PropagationHistory", "PropagationResult", "Propagator", "StaticTrajectory", "TimestampError",
+    "FigureEightTrajectory", "Filter", "FilterCounters", "FrameModel", "INTEGRATORS", "ImuNoise", "ImuRecording",
+    "InertialFrame", "InputError", "LocalFrame", "Measurement", "NominalState", "PoseUpdate", "PositionUpdate",
+    "PropagationHistory", "PropagationResult", "Propagator", "RelativePoseUpdate", "StaticTrajectory", "TimestampError",
     "UpdateHook", "UpdateResult", "Wgs84Gravitation", "ZeroVelocityUpdate", "augment_clone",
     "block_slice", "check_covariance", "clone_jacobian", "clone_slice", "discretize", "ekf_update",
     "integrate_step", "omega_matrix", "phi_matrix", "quat_exp", "quat_from_hamilton_wxyz",

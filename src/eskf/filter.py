@@ -73,7 +73,6 @@ Window
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -579,12 +578,11 @@ class Filter:
         t_ready = float(t[t.shape[0] - need])
         return t_ready if t_ready >= self._state.t and self.can_propagate_to(t_ready) else None
 
-    def _propagator_for(self, plan: _Plan):
+    def _extrapolation_limit(self, plan: _Plan):
+        """Per-call extrapolation limit for the propagator (``None``: its own)."""
         if plan.extrapolated == 0.0:
-            return self.propagator
-        prop = copy.copy(self.propagator)
-        prop.extrapolation_limit = max(float(getattr(prop, "extrapolation_limit", 0.0)), self.extrapolation_limit * (1 + 1e-12))
-        return prop
+            return None
+        return max(self.propagator.extrapolation_limit, self.extrapolation_limit * (1 + 1e-12))
 
     # ------------------------------------------------------------------ propagation
     def propagate_to(self, t: float):
@@ -616,8 +614,9 @@ class Filter:
         plan = self._plan(t, strict=True)
         bt, bu = self._view()
         sl = slice(plan.i0, plan.i1)
-        res = self._propagator_for(plan).propagate(
-            self._state, self._P, bt[sl], bu[sl, :3], bu[sl, 3:], t_end=t
+        res = self.propagator.propagate(
+            self._state, self._P, bt[sl], bu[sl, :3], bu[sl, 3:], t_end=t,
+            extrapolation_limit=self._extrapolation_limit(plan),
         )
         self._state = res.state
         self._P = res.P
@@ -654,7 +653,9 @@ class Filter:
         plan = self._plan(t, strict=False)
         bt, bu = self._view()
         sl = slice(plan.i0, plan.i1)
-        return self._propagator_for(plan).predict_pose(self._state, bt[sl], bu[sl, :3], bu[sl, 3:], t)
+        return self.propagator.predict_pose(
+            self._state, bt[sl], bu[sl, :3], bu[sl, 3:], t, extrapolation_limit=self._extrapolation_limit(plan)
+        )
 
     # ------------------------------------------------------------------ cloning and window
     def propagate_and_clone(self, t_cam: float) -> ClonePose:
