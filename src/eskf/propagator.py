@@ -234,7 +234,8 @@ class Propagator:
         ``Φ`` method: ``"expm"`` or ``"taylorN"``.
     sample_model : {"cubic", "linear", "hold"}, default "cubic"
         Inputs between samples (see :mod:`eskf.integrators`): a cubic through the four
-        neighbouring point samples, linear between two samples, or a zero-order hold.
+        neighbouring point samples (linear when a call has fewer than four samples), linear
+        between two samples, or a zero-order hold. See :attr:`stencil` for streaming callers.
     gap_threshold : float or None
         Intervals longer than this [s] are gaps (``None``: never).
     gap_policy : {"warn", "error", "ignore"}
@@ -300,6 +301,16 @@ class Propagator:
         self._fast = None  # resolved lazily (numba is imported on first use only)
         self._prep = None
         self._model_id = None
+
+    @property
+    def stencil(self) -> tuple[int, int]:
+        """Neighbouring samples the input model reads around a call: ``(n_before, n_after)``.
+
+        A streaming caller that cuts a stream into calls must pass at least ``n_before`` samples at
+        or before the state time and ``n_after`` samples after ``t_end`` (beyond the ones inside)
+        for a call to equal one whole-stream call: ``cubic`` (2, 1), ``linear`` (1, 1), ``hold`` (1, 0).
+        """
+        return {"cubic": (2, 1), "linear": (1, 1), "hold": (1, 0)}[self.sample_model]
 
     def __repr__(self) -> str:
         return (
