@@ -307,10 +307,11 @@ class Propagator:
         """Neighbouring samples the input model reads around a call: ``(n_before, n_after)``.
 
         A streaming caller that cuts a stream into calls must pass at least ``n_before`` samples at
-        or before the state time and ``n_after`` samples after ``t_end`` (beyond the ones inside)
-        for a call to equal one whole-stream call: ``cubic`` (2, 1), ``linear`` (1, 1), ``hold`` (1, 0).
+        or before the state time and ``n_after`` samples at or after ``t_end`` for a call to equal
+        one whole-stream call: ``cubic`` (2, 2) (the cubic of an interval reads samples
+        ``j-1 … j+2``), ``linear`` (1, 1), ``hold`` (1, 0).
         """
-        return {"cubic": (2, 1), "linear": (1, 1), "hold": (1, 0)}[self.sample_model]
+        return {"cubic": (2, 2), "linear": (1, 1), "hold": (1, 0)}[self.sample_model]
 
     def __repr__(self) -> str:
         return (
