@@ -20,6 +20,19 @@ OK, NOT_FINITE, BACKWARDS, COVERAGE, BEFORE_STATE, EMPTY = 0, 1, 2, 3, 4, 5
 
 
 @njit(cache=True)
+def _last_at_or_before(tk, n, x):
+    """Largest index j with ``tk[j] <= x`` (``-1`` if none), by bisection."""
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if tk[mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo - 1
+
+
+@njit(cache=True)
 def _interp(tk, uk, n, x, model, out):
     """Interpolate the kept samples (tk (n,), uk (n, 6)) at x (clamped), into out (6,)."""
     if n == 1:
@@ -30,15 +43,7 @@ def _interp(tk, uk, n, x, model, out):
         x = tk[0]
     elif x > tk[n - 1]:
         x = tk[n - 1]
-    # j: last index with tk[j] <= x, clipped to [0, n-2]
-    lo, hi = 0, n
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if tk[mid] <= x:
-            lo = mid + 1
-        else:
-            hi = mid
-    j = lo - 1
+    j = _last_at_or_before(tk, n, x)  # clipped to [0, n-2] below
     if j < 0:
         j = 0
     if j > n - 2:
@@ -148,15 +153,7 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
     out_float[0] = max_dt
     if model == 2:
         for k in range(M - 1):
-            # last kept sample with tk <= tau[k] (clipped to 0)
-            lo, hi = 0, nk
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if tk[mid] <= tau[k]:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            j = lo - 1
+            j = _last_at_or_before(tk, nk, tau[k])  # the held sample (clipped to 0)
             if j < 0:
                 j = 0
             for c in range(6):
