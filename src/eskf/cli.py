@@ -408,6 +408,7 @@ def cmd_propagate(args) -> int:
 
     keep = log_traj is not None
     kept: list = []
+    kept_pp: list = []  # position covariance blocks, for correctly rotated 3σ ellipsoids in rerun
     bar = ProgressBar(enabled=not quiet)
     counters = StreamCounters()
     with AtomicOutputs() as outs:
@@ -423,6 +424,7 @@ def cmd_propagate(args) -> int:
                     cov.write(batch.t_ns, batch.P if args.covariance_kind == "full" else batch.P_diag)
                 if keep:
                     kept.append(batch)
+                    kept_pp.append(batch.P[:, 12:15, 12:15].copy())
 
             chunks = validate_chunks(
                 stream.chunks(16384),
@@ -443,7 +445,7 @@ def cmd_propagate(args) -> int:
                     t1_ns,
                     every=args.every,
                     at_ns=at_ns,
-                    covariance=args.covariance_kind if args.covariance else "diag",
+                    covariance="full" if keep or (args.covariance and args.covariance_kind == "full") else "diag",
                     on_output=on_output,
                     progress=lambda f: bar.update(f if f is not None else stream.progress),
                     path=stream.path,
@@ -473,6 +475,7 @@ def cmd_propagate(args) -> int:
                     allb.P_diag,
                     truth=tr,
                     spawn=args.spawn,
+                    P_pp=np.concatenate(kept_pp),
                 )
         except BaseException:
             bar.close()

@@ -1,0 +1,49 @@
+"""`eskf propagate --rrd` end to end: the recording read back holds the TUM output's poses
+(Hamilton body-to-world xyzw = the JPL q_IG numbers), exact nanosecond stamps and 3σ ellipsoids
+of the propagated P_pp (issue: rerun logger, CLI path)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eskf.cli import main
+
+pytest.importorskip("rerun")
+from test_rerun_logger import read_rrd, stacked  # noqa: E402  (same tests folder)
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+def test_cli_recording_matches_tum_and_covariance(tmp_path):
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--config", str(CONFIGS / "sim_figure8.yaml"), "--duration", "1",
+                 "--seed", "5", "--out", str(sim), "--quiet"]) == 0
+    tum, cov, rrd = tmp_path / "t.tum", tmp_path / "cov.npz", tmp_path / "run.rrd"
+    assert main(["propagate", str(sim / "imu0.csv"), "--config", str(CONFIGS / "sim_figure8.yaml"),
+                 "--init", str(sim / "groundtruth.csv"), "--to", "+0.5", "--out", str(tum),
+                 "--covariance", str(cov), "--rrd", str(rrd), "--quiet"]) == 0
+    rows = np.loadtxt(tum)
+    npz = np.load(cov)
+    rec = read_rrd(rrd)
+    pose = rec["world/estimate/imu"]
+    assert len(pose["t"]) == rows.shape[0]
+    np.testing.assert_array_equal(pose["t"], npz["t_ns"])  # exact integer nanoseconds
+    np.testing.assert_allclose(pose["t"] * 1e-9, rows[:, 0], atol=1e-9)
+    np.testing.assert_allclose(stacked(pose, "Transform3D:translation"), rows[:, 1:4], atol=1e-5)  # float32
+    q_rr = stacked(pose, "Transform3D:quaternion")
+    # same rotation, same numbers up to sign (TUM q = JPL q_IG = Hamilton body-to-world xyzw)
+    sign = np.sign(np.sum(q_rr * rows[:, 4:8], axis=1, keepdims=True))
+    np.testing.assert_allclose(q_rr * sign, rows[:, 4:8], atol=1e-6)
+    ell = rec["world/estimate/position_cov"]
+    half = stacked(ell, "Ellipsoids3D:half_sizes")
+    quat = stacked(ell, "Ellipsoids3D:quaternions")
+    idx = np.searchsorted(npz["t_ns"], ell["t"])
+    assert len(idx) > 10
+    for h, qe, k in zip(half, quat, idx, strict=True):
+        P_pp = npz["P"][k][12:15, 12:15]
+        want = 3.0 * np.sqrt(np.linalg.eigvalsh(P_pp))
+        np.testing.assert_allclose(np.sort(h), np.sort(want), rtol=1e-5)  # float32 storage
+        R = Rotation.from_quat(qe.astype(float)).as_matrix()  # ellipsoid axes in the world frame
+        np.testing.assert_allclose(R @ np.diag((h.astype(float) / 3.0) ** 2) @ R.T, P_pp, rtol=0, atol=1e-4 * np.abs(P_pp).max())
