@@ -604,15 +604,11 @@ def _acc(Phi, rows_nz, rows_n, A, T1):
 
 
 @njit(cache=True, fastmath=_FM)
-def run_kernel(
+def _run_generic(
     tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, rotating, gmode, gvec, gpar,
     method, hold, phi_order, record, hq, hv, hp, hPd, hP,
 ):
-    """Propagate q, v, p (in place) and P (15×15, in place); return Φ_acc (15×15).
-
-    record: 0 nothing, 1 states + diag(P), 2 also full P, into hq (M,4), hv, hp (M,3),
-    hPd (M,15), hP (M,15,15).
-    """
+    """The generic batch loop (any frame, gravity model, Φ order): arguments as :func:`run_kernel`."""
     grad = gmode == 1
     M = tau.shape[0]
     # non-zero pattern of the rows of Xd (9x9): θ rows see θ; v rows θ (+v, p if rotating/grad);
@@ -738,6 +734,527 @@ def run_kernel(
             if record == 2:
                 hP[k + 1] = P
     return Phi_acc
+
+
+# ------------------------------------------------------------ local frame: closed-form Φ, Qd
+# Without Earth rate and with constant gravity, F̄ = [[A, -I, 0, 0, 0], 0, [B, 0, 0, D, 0], 0,
+# [0, 0, I, 0, 0]] (block rows θ, b_g, v, b_a, p) with A = -W, W = ⌊w̄×⌋. With the k-fold
+# integrals J_k(s) = Σ_m A^m s^{m+k}/(m+k)! of e^{As} (J_0 = e^{As}), exactly:
+#   Φθθ = J0, Φθbg = -J1, Φvθ = B J1, Φvbg = -B J2, Φvba = D h, Φpθ = B J2, Φpbg = -B J3,
+#   Φpv = h I, Φpba = D h²/2, identity on the b_g, v, b_a, p diagonal blocks,
+# and Qd = ∫₀^h Φ(s) Ḡ Qc Ḡᵀ Φ(s)ᵀ ds in closed form from M_ab = ∫₀^h J_a J_bᵀ ds (isotropic
+# gyro and gyro-bias densities; the accelerometer terms are polynomials in s). Every J_k and
+# M_ab is c0 I + c1 A + c2 A² (A³ = -|w̄|² A) with scalar power series in x = -|w̄|²h², whose
+# rational coefficients are tabulated below (no cancellation for small |w̄|h, unlike the
+# closed forms h - sin(θ)/|w̄| ...). Steps with |w̄|h > 2 are split into equal sub-steps of the
+# same F̄ (Φ(h) = Φ(h/n)^n, Qd composes exactly).
+_NMAX = 16
+_XMAX = 4.0  # |w̄|²h² per (sub-)step: at most 12 terms, terms never exceed 2x the sum's scale
+_PAIRS = ((0, 1), (0, 2), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
+_NSER = 10 + 2 * len(_PAIRS)
+
+
+def _series_tables():
+    """co (_NMAX, 26): Taylor coefficients in x of the scalar series; xlim (_NMAX,): n terms suffice
+    (first omitted term < 1e-17 of the leading one) when |x| < xlim[n]."""
+    from fractions import Fraction
+    from math import factorial
+
+    cols = []
+    for a in range(5):  # J_a = h^a/a! I + h^{a+1} S1(x) A + h^{a+2} S2(x) A²
+        cols.append([Fraction(1, factorial(2 * m + 1 + a)) for m in range(_NMAX)])
+        cols.append([Fraction(1, factorial(2 * m + 2 + a)) for m in range(_NMAX)])
+
+    def c(n, a, b):  # coefficient of A^n s^{n+a+b} in J_a(s) J_b(s)ᵀ
+        return sum(Fraction((-1) ** (n - k), factorial(k + a) * factorial(n - k + b)) for k in range(n + 1))
+
+    for a, b in _PAIRS:  # M_ab = h^{a+b+1}/((a+b+1)a!b!) I + h^{a+b+2} S1 A + h^{a+b+3} S2 A²
+        cols.append([c(2 * m + 1, a, b) / (2 * m + a + b + 2) for m in range(_NMAX)])
+        cols.append([c(2 * m + 2, a, b) / (2 * m + a + b + 3) for m in range(_NMAX)])
+    co = np.array([[float(x) for x in col] for col in cols]).T.copy()
+    xlim = np.zeros(_NMAX)
+    for n in range(1, _NMAX):
+        r = max(abs(col[n] / col[0]) for col in cols if col[0] != 0)
+        xlim[n] = (1e-17 / float(r)) ** (1.0 / n)
+    return co, xlim
+
+
+_CO, _XLIM = _series_tables()
+
+# 3×3 blocks of the workspace wsp (K, 3, 3)
+_B, _D, _U, _V, _R, _J1, _J2, _PTG, _PVT, _PVG, _PVA, _PPT, _PPG, _PPA, _BJ3, _BJ4 = range(16)
+_G0, _G1, _G2, _SA, _SR, _TMP = range(16, 22)
+_NWSP = 22
+# Φ_acc blocks (acc (8, 3, 3)): θθ, θbg, vθ, vbg, vba, pθ, pbg, pba (pv = t I, bias rows identity)
+_AR, _AX, _AY1, _AY2, _AY3, _AZ1, _AZ2, _AZ3 = range(8)
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _polyw(wsp, k, c0, c1, c2, w0, w1, w2):
+    """wsp[k] = c0 I + c1 A + c2 A² with A = -⌊w×⌋ (A² = w wᵀ - |w|² I)."""
+    d = c0 - c2 * (w0 * w0 + w1 * w1 + w2 * w2)
+    wsp[k, 0, 0] = d + c2 * w0 * w0
+    wsp[k, 1, 1] = d + c2 * w1 * w1
+    wsp[k, 2, 2] = d + c2 * w2 * w2
+    x01 = c2 * w0 * w1
+    x02 = c2 * w0 * w2
+    x12 = c2 * w1 * w2
+    wsp[k, 0, 1] = x01 + c1 * w2
+    wsp[k, 1, 0] = x01 - c1 * w2
+    wsp[k, 0, 2] = x02 - c1 * w1
+    wsp[k, 2, 0] = x02 + c1 * w1
+    wsp[k, 1, 2] = x12 + c1 * w0
+    wsp[k, 2, 1] = x12 - c1 * w0
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _bcomb(wsp, k, c0, c1, c2):
+    """wsp[k] = B (c0 I + c1 A + c2 A²) = c0 B - c1 U + c2 V (U = B W, V = B W²)."""
+    for i in range(3):
+        for j in range(3):
+            wsp[k, i, j] = c0 * wsp[_B, i, j] - c1 * wsp[_U, i, j] + c2 * wsp[_V, i, j]
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _mm3(X, ix, Y, iy, Z, iz):
+    """Z[iz] = X[ix] @ Y[iy] (3×3 blocks of 3-d arrays; Z[iz] must differ from the inputs)."""
+    for i in range(3):
+        a0, a1, a2 = X[ix, i, 0], X[ix, i, 1], X[ix, i, 2]
+        for j in range(3):
+            Z[iz, i, j] = a0 * Y[iy, 0, j] + a1 * Y[iy, 1, j] + a2 * Y[iy, 2, j]
+
+
+@njit(cache=True, fastmath=_FM)
+def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
+    """Φ blocks into wsp and the upper triangle of Qd into Qw (16×16) for one (sub-)step h.
+
+    wsp[_B], wsp[_D] hold F̄[v, θ] and F̄[v, b_a] (= Ḡ[v, n_a]) on entry; qc[0:3], qc[3:6] isotropic.
+    """
+    co = _CO
+    xl = _XLIM
+    w2s = w0 * w0 + w1 * w1 + w2 * w2
+    x = -w2s * h * h
+    ax = -x
+    n = 1
+    while n < _NMAX - 1 and ax > xl[n]:
+        n += 1
+    for s in range(_NSER):
+        ser[s] = co[n - 1, s]
+    for m in range(n - 2, -1, -1):
+        for s in range(_NSER):
+            ser[s] = ser[s] * x + co[m, s]
+    h2 = h * h
+    h3 = h2 * h
+    h4 = h3 * h
+    h5 = h4 * h
+    h6 = h5 * h
+    h7 = h6 * h
+    h8 = h7 * h
+    hp = (1.0, h, h2, h3, h4, h5, h6, h7, h8)
+    # U = B W, V = U W  (W = ⌊w×⌋: row r of X W = [x1 w2 - x2 w1, x2 w0 - x0 w2, x0 w1 - x1 w0])
+    for i in range(3):
+        b0, b1, b2 = wsp[_B, i, 0], wsp[_B, i, 1], wsp[_B, i, 2]
+        u0 = b1 * w2 - b2 * w1
+        u1 = b2 * w0 - b0 * w2
+        u2 = b0 * w1 - b1 * w0
+        wsp[_U, i, 0] = u0
+        wsp[_U, i, 1] = u1
+        wsp[_U, i, 2] = u2
+        wsp[_V, i, 0] = u1 * w2 - u2 * w1
+        wsp[_V, i, 1] = u2 * w0 - u0 * w2
+        wsp[_V, i, 2] = u0 * w1 - u1 * w0
+    # J_a(h) coefficients
+    _polyw(wsp, _R, 1.0, h * ser[0], h2 * ser[1], w0, w1, w2)
+    _polyw(wsp, _J1, h, h2 * ser[2], h3 * ser[3], w0, w1, w2)
+    _polyw(wsp, _J2, 0.5 * h2, h3 * ser[4], h4 * ser[5], w0, w1, w2)
+    for i in range(3):
+        for j in range(3):
+            wsp[_PTG, i, j] = -wsp[_J1, i, j]
+    _bcomb(wsp, _PVT, h, h2 * ser[2], h3 * ser[3])  # B J1
+    _bcomb(wsp, _PPT, 0.5 * h2, h3 * ser[4], h4 * ser[5])  # B J2
+    _bcomb(wsp, _BJ3, h3 / 6.0, h4 * ser[6], h5 * ser[7])  # B J3
+    _bcomb(wsp, _BJ4, h4 / 24.0, h5 * ser[8], h6 * ser[9])  # B J4
+    hh = 0.5 * h2
+    for i in range(3):
+        for j in range(3):
+            wsp[_PVG, i, j] = -wsp[_PPT, i, j]
+            wsp[_PPG, i, j] = -wsp[_BJ3, i, j]
+            wsp[_PVA, i, j] = wsp[_D, i, j] * h
+            wsp[_PPA, i, j] = wsp[_D, i, j] * hh
+    # Gram blocks: G0 = B Bᵀ, G1 = U Bᵀ (= B W Bᵀ), G2 = U Uᵀ (= -B W² Bᵀ); S_a, S_r = D diag(q) Dᵀ
+    qa0, qa1, qa2 = qc[6], qc[7], qc[8]
+    qr0, qr1, qr2 = qc[9], qc[10], qc[11]
+    for i in range(3):
+        for j in range(3):
+            wsp[_G0, i, j] = wsp[_B, i, 0] * wsp[_B, j, 0] + wsp[_B, i, 1] * wsp[_B, j, 1] + wsp[_B, i, 2] * wsp[_B, j, 2]
+            wsp[_G1, i, j] = wsp[_U, i, 0] * wsp[_B, j, 0] + wsp[_U, i, 1] * wsp[_B, j, 1] + wsp[_U, i, 2] * wsp[_B, j, 2]
+            wsp[_G2, i, j] = wsp[_U, i, 0] * wsp[_U, j, 0] + wsp[_U, i, 1] * wsp[_U, j, 1] + wsp[_U, i, 2] * wsp[_U, j, 2]
+            di0, di1, di2 = wsp[_D, i, 0], wsp[_D, i, 1], wsp[_D, i, 2]
+            dj0, dj1, dj2 = wsp[_D, j, 0], wsp[_D, j, 1], wsp[_D, j, 2]
+            wsp[_SA, i, j] = di0 * qa0 * dj0 + di1 * qa1 * dj1 + di2 * qa2 * dj2
+            wsp[_SR, i, j] = di0 * qr0 * dj0 + di1 * qr1 * dj1 + di2 * qr2 * dj2
+    qg = qc[0]
+    qb = qc[3]
+    # μ_k(a, b) for the pairs: index p -> (μ0, μ1, μ2)
+    # pairs: 0 (0,1) 1 (0,2) 2 (1,1) 3 (1,2) 4 (1,3) 5 (2,2) 6 (2,3) 7 (3,3)
+    m01 = (0.5 * h2, h3 * ser[10], h4 * ser[11])
+    m02 = (h3 / 6.0, h4 * ser[12], h5 * ser[13])
+    m11 = (h3 / 3.0, h4 * ser[14], h5 * ser[15])
+    m12 = (h4 / 8.0, h5 * ser[16], h6 * ser[17])
+    m13 = (h5 / 30.0, h6 * ser[18], h7 * ser[19])
+    m22 = (h5 / 20.0, h6 * ser[20], h7 * ser[21])
+    m23 = (h6 / 72.0, h7 * ser[22], h8 * ser[23])
+    m33 = (h7 / 252.0, h8 * ser[24], h8 * h * ser[25])
+    # θθ = qg h I + qb M11
+    _polyw(wsp, _TMP, qg * h + qb * m11[0], qb * m11[1], qb * m11[2], w0, w1, w2)
+    qbh = qb * h
+    for i in range(3):
+        for j in range(3):
+            Qw[i, j] = wsp[_TMP, i, j]
+            Qw[i, 3 + j] = -qb * wsp[_J2, i, j]  # θ b_g
+            Qw[3 + i, 3 + j] = 0.0
+            Qw[i, 9 + j] = 0.0
+            Qw[3 + i, 9 + j] = 0.0
+            Qw[9 + i, 9 + j] = 0.0
+            Qw[3 + i, 6 + j] = -qb * wsp[_BJ3, j, i]  # b_g v
+            Qw[3 + i, 12 + j] = -qb * wsp[_BJ4, j, i]  # b_g p
+            Qw[6 + i, 9 + j] = wsp[_D, i, j] * qc[9 + j] * hh  # v b_a
+            Qw[9 + i, 12 + j] = qc[9 + i] * wsp[_D, j, i] * (h3 / 6.0)  # b_a p
+        Qw[3 + i, 3 + i] = qbh
+        Qw[9 + i, 9 + i] = qc[9 + i] * h
+    # θv = (qg M01 + qb M12) Bᵀ, θp = (qg M02 + qb M13) Bᵀ;  M Bᵀ = μ0 Bᵀ + μ1 Uᵀ + μ2 Vᵀ
+    a0 = qg * m01[0] + qb * m12[0]
+    a1 = qg * m01[1] + qb * m12[1]
+    a2 = qg * m01[2] + qb * m12[2]
+    c0 = qg * m02[0] + qb * m13[0]
+    c1 = qg * m02[1] + qb * m13[1]
+    c2 = qg * m02[2] + qb * m13[2]
+    for i in range(3):
+        for j in range(3):
+            b = wsp[_B, j, i]
+            u = wsp[_U, j, i]
+            vv = wsp[_V, j, i]
+            Qw[i, 6 + j] = a0 * b + a1 * u + a2 * vv
+            Qw[i, 12 + j] = c0 * b + c1 * u + c2 * vv
+    # B M Bᵀ = μ0 G0 - μ1 G1 - μ2 G2
+    e0 = qg * m11[0] + qb * m22[0]
+    e2 = qg * m11[2] + qb * m22[2]
+    f0 = qg * m12[0] + qb * m23[0]
+    f1 = qg * m12[1] + qb * m23[1]
+    f2 = qg * m12[2] + qb * m23[2]
+    g0 = qg * m22[0] + qb * m33[0]
+    g2 = qg * m22[2] + qb * m33[2]
+    sv1, sv3 = h, h3 / 3.0
+    sp1, sp3 = 0.5 * h2, h4 / 8.0
+    sq1, sq3 = h3 / 3.0, h5 / 20.0
+    for i in range(3):
+        for j in range(3):
+            G0 = wsp[_G0, i, j]
+            G1 = wsp[_G1, i, j]
+            G2 = wsp[_G2, i, j]
+            sa = wsp[_SA, i, j]
+            sr = wsp[_SR, i, j]
+            Qw[6 + i, 6 + j] = e0 * G0 - e2 * G2 + sa * sv1 + sr * sv3
+            Qw[6 + i, 12 + j] = f0 * G0 - f1 * G1 - f2 * G2 + sa * sp1 + sr * sp3
+            Qw[12 + i, 12 + j] = g0 * G0 - g2 * G2 + sa * sq1 + sr * sq3
+    return hp
+
+
+@njit(cache=True, fastmath=_FM)
+def _phi_rows(S, Dst, wsp, h):
+    """Dst = Φ S over 16 columns, with Φ's blocks in wsp (S, Dst: (16, 16), distinct)."""
+    for r in range(3):
+        a0, a1, a2 = wsp[_R, r, 0], wsp[_R, r, 1], wsp[_R, r, 2]
+        b0, b1, b2 = wsp[_PTG, r, 0], wsp[_PTG, r, 1], wsp[_PTG, r, 2]
+        for j in range(16):
+            Dst[r, j] = a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j] + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
+    for r in range(3):
+        for j in range(16):
+            Dst[3 + r, j] = S[3 + r, j]
+            Dst[9 + r, j] = S[9 + r, j]
+    for r in range(3):
+        a0, a1, a2 = wsp[_PVT, r, 0], wsp[_PVT, r, 1], wsp[_PVT, r, 2]
+        b0, b1, b2 = wsp[_PVG, r, 0], wsp[_PVG, r, 1], wsp[_PVG, r, 2]
+        c0, c1, c2 = wsp[_PVA, r, 0], wsp[_PVA, r, 1], wsp[_PVA, r, 2]
+        for j in range(16):
+            Dst[6 + r, j] = (
+                S[6 + r, j]
+                + a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j]
+                + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
+                + c0 * S[9, j] + c1 * S[10, j] + c2 * S[11, j]
+            )
+    for r in range(3):
+        a0, a1, a2 = wsp[_PPT, r, 0], wsp[_PPT, r, 1], wsp[_PPT, r, 2]
+        b0, b1, b2 = wsp[_PPG, r, 0], wsp[_PPG, r, 1], wsp[_PPG, r, 2]
+        c0, c1, c2 = wsp[_PPA, r, 0], wsp[_PPA, r, 1], wsp[_PPA, r, 2]
+        for j in range(16):
+            Dst[12 + r, j] = (
+                S[12 + r, j] + h * S[6 + r, j]
+                + a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j]
+                + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
+                + c0 * S[9, j] + c1 * S[10, j] + c2 * S[11, j]
+            )
+
+
+@njit(cache=True, fastmath=_FM)
+def _local_update(Pw, T, Tt, Qw, wsp, acc, h):
+    """Pw ← sym(Φ Pw Φᵀ) + Qd (upper triangle of Qw), Φ_acc blocks ← Φ Φ_acc; returns nothing."""
+    _phi_rows(Pw, T, wsp, h)
+    for i in range(15):
+        for j in range(15):
+            Tt[i, j] = T[j, i]
+    _phi_rows(Tt, T, wsp, h)
+    for i in range(15):
+        for j in range(i, 15):
+            x = 0.5 * (T[i, j] + T[j, i]) + Qw[i, j]
+            Pw[i, j] = x
+            Pw[j, i] = x
+    # Φ_acc: new pθ, pbg, vθ, vbg use the old θ rows, so update bottom-up
+    _mm3(wsp, _PPT, acc, _AR, wsp, _TMP)
+    for i in range(3):
+        for j in range(3):
+            acc[_AZ1, i, j] += wsp[_TMP, i, j] + h * acc[_AY1, i, j]
+    _mm3(wsp, _PPT, acc, _AX, wsp, _TMP)
+    for i in range(3):
+        for j in range(3):
+            acc[_AZ2, i, j] += wsp[_TMP, i, j] + wsp[_PPG, i, j] + h * acc[_AY2, i, j]
+            acc[_AZ3, i, j] += h * acc[_AY3, i, j] + wsp[_PPA, i, j]
+    _mm3(wsp, _PVT, acc, _AR, wsp, _TMP)
+    for i in range(3):
+        for j in range(3):
+            acc[_AY1, i, j] += wsp[_TMP, i, j]
+    _mm3(wsp, _PVT, acc, _AX, wsp, _TMP)
+    for i in range(3):
+        for j in range(3):
+            acc[_AY2, i, j] += wsp[_TMP, i, j] + wsp[_PVG, i, j]
+            acc[_AY3, i, j] += wsp[_PVA, i, j]
+    _mm3(wsp, _R, acc, _AX, wsp, _TMP)
+    for i in range(3):
+        for j in range(3):
+            acc[_AX, i, j] = wsp[_TMP, i, j] + wsp[_PTG, i, j]
+    _mm3(wsp, _R, acc, _AR, wsp, _TMP)
+    for i in range(3):
+        for j in range(3):
+            acc[_AR, i, j] = wsp[_TMP, i, j]
+
+
+@njit(cache=True, fastmath=_FM)
+def _acc_dense(acc, t, out):
+    """The 15×15 Φ_acc from its blocks."""
+    for i in range(15):
+        for j in range(15):
+            out[i, j] = 0.0
+        out[i, i] = 1.0
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = acc[_AR, i, j]
+            out[i, 3 + j] = acc[_AX, i, j]
+            out[6 + i, j] = acc[_AY1, i, j]
+            out[6 + i, 3 + j] = acc[_AY2, i, j]
+            out[6 + i, 9 + j] = acc[_AY3, i, j]
+            out[12 + i, j] = acc[_AZ1, i, j]
+            out[12 + i, 3 + j] = acc[_AZ2, i, j]
+            out[12 + i, 9 + j] = acc[_AZ3, i, j]
+        out[12 + i, 6 + i] = t
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _f_local(x, y, z, s, v0, v1, v2, w0, w1, w2, a0, a1, a2, g0, g1, g2):
+    """(q̇, v̇) of the local frame from scalars: q̇ = ½Ω(ω̂)q, v̇ = C(q)ᵀ â + g (as :func:`_deriv`)."""
+    d = 2.0 * s * s - 1.0
+    c00 = d + 2.0 * x * x
+    c01 = 2.0 * s * z + 2.0 * x * y
+    c02 = -2.0 * s * y + 2.0 * x * z
+    c10 = -2.0 * s * z + 2.0 * y * x
+    c11 = d + 2.0 * y * y
+    c12 = 2.0 * s * x + 2.0 * y * z
+    c20 = 2.0 * s * y + 2.0 * z * x
+    c21 = -2.0 * s * x + 2.0 * z * y
+    c22 = d + 2.0 * z * z
+    dv0 = c00 * a0 + c10 * a1 + c20 * a2 + g0
+    dv1 = c01 * a0 + c11 * a1 + c21 * a2 + g1
+    dv2 = c02 * a0 + c12 * a1 + c22 * a2 + g2
+    dq0 = 0.5 * (-(w1 * z - w2 * y) + w0 * s)
+    dq1 = 0.5 * (-(w2 * x - w0 * z) + w1 * s)
+    dq2 = 0.5 * (-(w0 * y - w1 * x) + w2 * s)
+    dq3 = -0.5 * (w0 * x + w1 * y + w2 * z)
+    return dq0, dq1, dq2, dq3, dv0, dv1, dv2
+
+
+@njit(cache=True, fastmath=_FM)
+def _rk4_local(q, v, p, bg, ba, u0, um, u1, dt, gvec):
+    """One rk4 step of the local frame in place (same stages and arithmetic as :func:`_step`)."""
+    g0, g1, g2 = gvec[0], gvec[1], gvec[2]
+    x, y, z, s = q[0], q[1], q[2], q[3]
+    v0, v1, v2 = v[0], v[1], v[2]
+    bg0, bg1, bg2 = bg[0], bg[1], bg[2]
+    ba0, ba1, ba2 = ba[0], ba[1], ba[2]
+    wa0, wa1, wa2 = u0[0] - bg0, u0[1] - bg1, u0[2] - bg2
+    aa0, aa1, aa2 = u0[3] - ba0, u0[4] - ba1, u0[5] - ba2
+    wm0, wm1, wm2 = um[0] - bg0, um[1] - bg1, um[2] - bg2
+    am0, am1, am2 = um[3] - ba0, um[4] - ba1, um[5] - ba2
+    wb0, wb1, wb2 = u1[0] - bg0, u1[1] - bg1, u1[2] - bg2
+    ab0, ab1, ab2 = u1[3] - ba0, u1[4] - ba1, u1[5] - ba2
+    h = 0.5 * dt
+    k1 = _f_local(x, y, z, s, v0, v1, v2, wa0, wa1, wa2, aa0, aa1, aa2, g0, g1, g2)
+    # stage 2 (k2p = v + h k1v)
+    s20, s21, s22 = v0 + h * k1[4], v1 + h * k1[5], v2 + h * k1[6]
+    k2 = _f_local(x + h * k1[0], y + h * k1[1], z + h * k1[2], s + h * k1[3], s20, s21, s22,
+                  wm0, wm1, wm2, am0, am1, am2, g0, g1, g2)
+    s30, s31, s32 = v0 + h * k2[4], v1 + h * k2[5], v2 + h * k2[6]
+    k3 = _f_local(x + h * k2[0], y + h * k2[1], z + h * k2[2], s + h * k2[3], s30, s31, s32,
+                  wm0, wm1, wm2, am0, am1, am2, g0, g1, g2)
+    s40, s41, s42 = v0 + dt * k3[4], v1 + dt * k3[5], v2 + dt * k3[6]
+    k4 = _f_local(x + dt * k3[0], y + dt * k3[1], z + dt * k3[2], s + dt * k3[3], s40, s41, s42,
+                  wb0, wb1, wb2, ab0, ab1, ab2, g0, g1, g2)
+    c = dt / 6.0
+    x = x + c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    y = y + c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    z = z + c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    s = s + c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    p[0] = p[0] + c * (v0 + 2.0 * s20 + 2.0 * s30 + s40)
+    p[1] = p[1] + c * (v1 + 2.0 * s21 + 2.0 * s31 + s41)
+    p[2] = p[2] + c * (v2 + 2.0 * s22 + 2.0 * s32 + s42)
+    v[0] = v0 + c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+    v[1] = v1 + c * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+    v[2] = v2 + c * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
+    n = np.sqrt(x * x + y * y + z * z + s * s)
+    q[0] = x / n
+    q[1] = y / n
+    q[2] = z / n
+    q[3] = s / n
+
+
+@njit(cache=True, fastmath=_FM)
+def _run_local(
+    tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, gvec, gpar, method, hold, record, hq, hv, hp, hPd, hP,
+):
+    """run_kernel for a non-rotating frame with constant gravity, Φ = expm, isotropic gyro noise."""
+    M = tau.shape[0]
+    wk = np.zeros((16, 4))
+    wsp = np.zeros((_NWSP, 3, 3))
+    acc = np.zeros((8, 3, 3))
+    for i in range(3):
+        acc[_AR, i, i] = 1.0
+    ser = np.zeros(_NSER)
+    Pw = np.zeros((16, 16))
+    T = np.zeros((16, 16))
+    Tt = np.zeros((16, 16))
+    Qw = np.zeros((16, 16))
+    for i in range(15):
+        for j in range(15):
+            Pw[i, j] = P[i, j]
+    C = np.zeros((3, 3))
+    M0 = np.zeros((3, 3))
+    CT0 = np.zeros((3, 3))
+    GR = np.zeros((3, 3))
+    M1 = np.zeros((3, 3))
+    CT1 = np.zeros((3, 3))
+    if record:
+        hq[0, :] = q
+        hv[0, :] = v
+        hp[0, :] = p
+        for i in range(15):
+            hPd[0, i] = P[i, i]
+        if record == 2:
+            hP[0] = P
+    t_acc = 0.0
+    have_f1 = False
+    for k in range(M - 1):
+        dt = tau[k + 1] - tau[k]
+        u0 = U0[k]
+        u1 = U1[k]
+        if hold or not have_f1:
+            _jac(q, p, bg, ba, u0, 0, gpar, C, M0, CT0, GR)
+        else:
+            for i in range(3):
+                for j in range(3):
+                    M0[i, j] = M1[i, j]
+                    CT0[i, j] = CT1[i, j]
+        if method == 3:
+            _rk4_local(q, v, p, bg, ba, u0, Um[k], u1, dt, gvec)
+        else:
+            _step(q, v, p, bg, ba, u0, Um[k], u1, dt, method, wG, False, 0, gvec, gpar, wk)
+        _jac(q, p, bg, ba, u1, 0, gpar, C, M1, CT1, GR)
+        have_f1 = True
+        w0 = 0.5 * ((u0[0] - bg[0]) + (u1[0] - bg[0]))
+        w1 = 0.5 * ((u0[1] - bg[1]) + (u1[1] - bg[1]))
+        w2 = 0.5 * ((u0[2] - bg[2]) + (u1[2] - bg[2]))
+        for i in range(3):
+            for j in range(3):
+                wsp[_B, i, j] = -0.5 * (M0[i, j] + M1[i, j])
+                wsp[_D, i, j] = -0.5 * (CT0[i, j] + CT1[i, j])
+        nsub = 1
+        th2 = (w0 * w0 + w1 * w1 + w2 * w2) * dt * dt
+        if th2 > _XMAX:
+            nsub = int(np.ceil(np.sqrt(th2 / _XMAX)))
+        h = dt / nsub
+        _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw)
+        for _ in range(nsub):
+            _local_update(Pw, T, Tt, Qw, wsp, acc, h)
+            t_acc += h
+        if record:
+            hq[k + 1, :] = q
+            hv[k + 1, :] = v
+            hp[k + 1, :] = p
+            for i in range(15):
+                hPd[k + 1, i] = Pw[i, i]
+            if record == 2:
+                for i in range(15):
+                    for j in range(15):
+                        hP[k + 1, i, j] = Pw[i, j]
+    for i in range(15):
+        for j in range(15):
+            P[i, j] = Pw[i, j]
+    Phi_acc = np.empty((15, 15))
+    _acc_dense(acc, t_acc, Phi_acc)
+    return Phi_acc
+
+
+@njit(cache=True, fastmath=_FM)
+def _local_dense(Bb, Db, w, qc, h, Phi, Qd):
+    """Test helper: the closed-form Φ and Qd (15×15) of the local-frame F̄ over one step h."""
+    wsp = np.zeros((_NWSP, 3, 3))
+    ser = np.zeros(_NSER)
+    Qw = np.zeros((16, 16))
+    acc = np.zeros((8, 3, 3))
+    for i in range(3):
+        acc[_AR, i, i] = 1.0
+    for i in range(3):
+        for j in range(3):
+            wsp[_B, i, j] = Bb[i, j]
+            wsp[_D, i, j] = Db[i, j]
+    _local_discretize(w[0], w[1], w[2], h, qc, wsp, ser, Qw)
+    Pw = np.zeros((16, 16))
+    T = np.zeros((16, 16))
+    Tt = np.zeros((16, 16))
+    _local_update(Pw, T, Tt, Qw, wsp, acc, h)
+    _acc_dense(acc, h, Phi)
+    for i in range(15):
+        for j in range(15):
+            Qd[i, j] = Pw[i, j]
+
+
+@njit(cache=True, fastmath=_FM)
+def run_kernel(
+    tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, rotating, gmode, gvec, gpar,
+    method, hold, phi_order, record, hq, hv, hp, hPd, hP,
+):
+    """Propagate q, v, p (in place) and P (15×15, in place); return Φ_acc (15×15).
+
+    record: 0 nothing, 1 states + diag(P), 2 also full P, into hq (M,4), hv, hp (M,3),
+    hPd (M,15), hP (M,15,15). Non-rotating frames with constant gravity, ``phi="expm"`` and
+    isotropic gyro / gyro-bias densities take the closed-form path (:func:`_run_local`), the rest
+    the generic series (:func:`_run_generic`).
+    """
+    if (
+        not rotating and gmode == 0 and phi_order == 0
+        and qc[0] == qc[1] and qc[1] == qc[2] and qc[3] == qc[4] and qc[4] == qc[5]
+    ):
+        return _run_local(tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, gvec, gpar, method, hold,
+                          record, hq, hv, hp, hPd, hP)
+    return _run_generic(tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, rotating, gmode, gvec, gpar,
+                        method, hold, phi_order, record, hq, hv, hp, hPd, hP)
 
 
 @njit(cache=True, fastmath=_FM)
