@@ -850,7 +850,6 @@ def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
     h6 = h5 * h
     h7 = h6 * h
     h8 = h7 * h
-    hp = (1.0, h, h2, h3, h4, h5, h6, h7, h8)
     # U = B W, V = U W  (W = ⌊w×⌋: row r of X W = [x1 w2 - x2 w1, x2 w0 - x0 w2, x0 w1 - x1 w0])
     for i in range(3):
         b0, b1, b2 = wsp[_B, i, 0], wsp[_B, i, 1], wsp[_B, i, 2]
@@ -905,30 +904,33 @@ def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
     m22 = (h5 / 20.0, h6 * ser[20], h7 * ser[21])
     m23 = (h6 / 72.0, h7 * ser[22], h8 * ser[23])
     m33 = (h7 / 252.0, h8 * ser[24], h8 * h * ser[25])
+    # Qw = Qx: the diagonal of Qd, twice its strict upper triangle, zero below (see _local_update);
+    # the blocks θb_a, b_gb_g (off the diagonal), b_gb_a, b_ab_a (off the diagonal) stay zero.
     # θθ = qg h I + qb M11
     _polyw(wsp, _TMP, qg * h + qb * m11[0], qb * m11[1], qb * m11[2], w0, w1, w2)
-    qbh = qb * h
+    qb2 = -2.0 * qb
+    hh2 = 2.0 * hh
+    h36 = h3 / 3.0
     for i in range(3):
         for j in range(3):
-            Qw[i, j] = wsp[_TMP, i, j]
-            Qw[i, 3 + j] = -qb * wsp[_J2, i, j]  # θ b_g
-            Qw[3 + i, 3 + j] = 0.0
-            Qw[i, 9 + j] = 0.0
-            Qw[3 + i, 9 + j] = 0.0
-            Qw[9 + i, 9 + j] = 0.0
-            Qw[3 + i, 6 + j] = -qb * wsp[_BJ3, j, i]  # b_g v
-            Qw[3 + i, 12 + j] = -qb * wsp[_BJ4, j, i]  # b_g p
-            Qw[6 + i, 9 + j] = wsp[_D, i, j] * qc[9 + j] * hh  # v b_a
-            Qw[9 + i, 12 + j] = qc[9 + i] * wsp[_D, j, i] * (h3 / 6.0)  # b_a p
-        Qw[3 + i, 3 + i] = qbh
+            Qw[i, 3 + j] = qb2 * wsp[_J2, i, j]  # θ b_g
+            Qw[3 + i, 6 + j] = qb2 * wsp[_BJ3, j, i]  # b_g v
+            Qw[3 + i, 12 + j] = qb2 * wsp[_BJ4, j, i]  # b_g p
+            Qw[6 + i, 9 + j] = wsp[_D, i, j] * qc[9 + j] * hh2  # v b_a
+            Qw[9 + i, 12 + j] = qc[9 + i] * wsp[_D, j, i] * h36  # b_a p
+        Qw[i, i] = wsp[_TMP, i, i]
+        Qw[3 + i, 3 + i] = qb * h
         Qw[9 + i, 9 + i] = qc[9 + i] * h
+    Qw[0, 1] = 2.0 * wsp[_TMP, 0, 1]
+    Qw[0, 2] = 2.0 * wsp[_TMP, 0, 2]
+    Qw[1, 2] = 2.0 * wsp[_TMP, 1, 2]
     # θv = (qg M01 + qb M12) Bᵀ, θp = (qg M02 + qb M13) Bᵀ;  M Bᵀ = μ0 Bᵀ + μ1 Uᵀ + μ2 Vᵀ
-    a0 = qg * m01[0] + qb * m12[0]
-    a1 = qg * m01[1] + qb * m12[1]
-    a2 = qg * m01[2] + qb * m12[2]
-    c0 = qg * m02[0] + qb * m13[0]
-    c1 = qg * m02[1] + qb * m13[1]
-    c2 = qg * m02[2] + qb * m13[2]
+    a0 = 2.0 * (qg * m01[0] + qb * m12[0])
+    a1 = 2.0 * (qg * m01[1] + qb * m12[1])
+    a2 = 2.0 * (qg * m01[2] + qb * m12[2])
+    c0 = 2.0 * (qg * m02[0] + qb * m13[0])
+    c1 = 2.0 * (qg * m02[1] + qb * m13[1])
+    c2 = 2.0 * (qg * m02[2] + qb * m13[2])
     for i in range(3):
         for j in range(3):
             b = wsp[_B, j, i]
@@ -954,62 +956,80 @@ def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
             G2 = wsp[_G2, i, j]
             sa = wsp[_SA, i, j]
             sr = wsp[_SR, i, j]
-            Qw[6 + i, 6 + j] = e0 * G0 - e2 * G2 + sa * sv1 + sr * sv3
-            Qw[6 + i, 12 + j] = f0 * G0 - f1 * G1 - f2 * G2 + sa * sp1 + sr * sp3
-            Qw[12 + i, 12 + j] = g0 * G0 - g2 * G2 + sa * sq1 + sr * sq3
-    return hp
+            Qw[6 + i, 12 + j] = 2.0 * (f0 * G0 - f1 * G1 - f2 * G2 + sa * sp1 + sr * sp3)
+            if j >= i:
+                f = 1.0 if j == i else 2.0
+                Qw[6 + i, 6 + j] = f * (e0 * G0 - e2 * G2 + sa * sv1 + sr * sv3)
+                Qw[12 + i, 12 + j] = f * (g0 * G0 - g2 * G2 + sa * sq1 + sr * sq3)
 
 
 @njit(cache=True, fastmath=_FM)
-def _phi_rows(S, Dst, wsp, h):
-    """Dst = Φ S over 16 columns, with Φ's blocks in wsp (S, Dst: (16, 16), distinct)."""
+def _phi_rows(S, Dst, wsp, h, Q):
+    """Dst = Φ S + Q over 16 columns, with Φ's blocks in wsp (S, Dst: (16, 16), distinct)."""
     for r in range(3):
         a0, a1, a2 = wsp[_R, r, 0], wsp[_R, r, 1], wsp[_R, r, 2]
         b0, b1, b2 = wsp[_PTG, r, 0], wsp[_PTG, r, 1], wsp[_PTG, r, 2]
         for j in range(16):
-            Dst[r, j] = a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j] + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
+            x = a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j] + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
+            x += Q[r, j]
+            Dst[r, j] = x
     for r in range(3):
         for j in range(16):
-            Dst[3 + r, j] = S[3 + r, j]
-            Dst[9 + r, j] = S[9 + r, j]
+            x = S[3 + r, j]
+            y = S[9 + r, j]
+            x += Q[3 + r, j]
+            y += Q[9 + r, j]
+            Dst[3 + r, j] = x
+            Dst[9 + r, j] = y
     for r in range(3):
         a0, a1, a2 = wsp[_PVT, r, 0], wsp[_PVT, r, 1], wsp[_PVT, r, 2]
         b0, b1, b2 = wsp[_PVG, r, 0], wsp[_PVG, r, 1], wsp[_PVG, r, 2]
         c0, c1, c2 = wsp[_PVA, r, 0], wsp[_PVA, r, 1], wsp[_PVA, r, 2]
         for j in range(16):
-            Dst[6 + r, j] = (
+            x = (
                 S[6 + r, j]
                 + a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j]
                 + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
                 + c0 * S[9, j] + c1 * S[10, j] + c2 * S[11, j]
             )
+            x += Q[6 + r, j]
+            Dst[6 + r, j] = x
     for r in range(3):
         a0, a1, a2 = wsp[_PPT, r, 0], wsp[_PPT, r, 1], wsp[_PPT, r, 2]
         b0, b1, b2 = wsp[_PPG, r, 0], wsp[_PPG, r, 1], wsp[_PPG, r, 2]
         c0, c1, c2 = wsp[_PPA, r, 0], wsp[_PPA, r, 1], wsp[_PPA, r, 2]
         for j in range(16):
-            Dst[12 + r, j] = (
+            x = (
                 S[12 + r, j] + h * S[6 + r, j]
                 + a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j]
                 + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
                 + c0 * S[9, j] + c1 * S[10, j] + c2 * S[11, j]
             )
+            x += Q[12 + r, j]
+            Dst[12 + r, j] = x
 
 
 @njit(cache=True, fastmath=_FM)
-def _local_update(Pw, T, Tt, Qw, wsp, acc, h):
-    """Pw ← sym(Φ Pw Φᵀ) + Qd (upper triangle of Qw), Φ_acc blocks ← Φ Φ_acc; returns nothing."""
-    _phi_rows(Pw, T, wsp, h)
+def _local_update(Pw, T, Tt, Qw, Z, wsp, acc, h):
+    """Pw ← Φ Pwᵀ Φᵀ + Qx and the Φ_acc blocks ← Φ Φ_acc.
+
+    Pw is not symmetrised here: Qw holds Qx = diag(Qd) + 2 × strict upper triangle of Qd (its lower
+    triangle is zero), so sym(Qx) = Qd, and X ↦ Φ Xᵀ Φᵀ commutes with sym(X) = (X + Xᵀ)/2: the
+    symmetric part of Pw is exactly the symmetrised recursion P ← Φ P Φᵀ + Qd (the diagonal at
+    every step), and the caller symmetrises whenever P is read.
+    """
+    _phi_rows(Pw, T, wsp, h, Z)
     for i in range(15):
         for j in range(15):
             Tt[i, j] = T[j, i]
-    _phi_rows(Tt, T, wsp, h)
-    for i in range(15):
-        for j in range(i, 15):
-            x = 0.5 * (T[i, j] + T[j, i]) + Qw[i, j]
-            Pw[i, j] = x
-            Pw[j, i] = x
-    # Φ_acc: new pθ, pbg, vθ, vbg use the old θ rows, so update bottom-up
+    _phi_rows(Tt, Pw, wsp, h, Qw)
+    _acc_update(acc, wsp, h)
+
+
+@njit(cache=True, fastmath=_FM)
+def _acc_update(acc, wsp, h):
+    """Φ_acc blocks ← Φ Φ_acc (the product keeps Φ's block pattern; pv is t I, kept by the caller)."""
+    # new pθ, pbg, vθ, vbg use the old θ rows, so update bottom-up
     _mm3(wsp, _PPT, acc, _AR, wsp, _TMP)
     for i in range(3):
         for j in range(3):
@@ -1141,6 +1161,7 @@ def _run_local(
     T = np.zeros((16, 16))
     Tt = np.zeros((16, 16))
     Qw = np.zeros((16, 16))
+    Z = np.zeros((16, 16))
     for i in range(15):
         for j in range(15):
             Pw[i, j] = P[i, j]
@@ -1191,7 +1212,7 @@ def _run_local(
         h = dt / nsub
         _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw)
         for _ in range(nsub):
-            _local_update(Pw, T, Tt, Qw, wsp, acc, h)
+            _local_update(Pw, T, Tt, Qw, Z, wsp, acc, h)
             t_acc += h
         if record:
             hq[k + 1, :] = q
@@ -1202,10 +1223,10 @@ def _run_local(
             if record == 2:
                 for i in range(15):
                     for j in range(15):
-                        hP[k + 1, i, j] = Pw[i, j]
+                        hP[k + 1, i, j] = 0.5 * (Pw[i, j] + Pw[j, i])
     for i in range(15):
         for j in range(15):
-            P[i, j] = Pw[i, j]
+            P[i, j] = 0.5 * (Pw[i, j] + Pw[j, i])
     Phi_acc = np.empty((15, 15))
     _acc_dense(acc, t_acc, Phi_acc)
     return Phi_acc
@@ -1228,11 +1249,12 @@ def _local_dense(Bb, Db, w, qc, h, Phi, Qd):
     Pw = np.zeros((16, 16))
     T = np.zeros((16, 16))
     Tt = np.zeros((16, 16))
-    _local_update(Pw, T, Tt, Qw, wsp, acc, h)
+    Z = np.zeros((16, 16))
+    _local_update(Pw, T, Tt, Qw, Z, wsp, acc, h)
     _acc_dense(acc, h, Phi)
     for i in range(15):
         for j in range(15):
-            Qd[i, j] = Pw[i, j]
+            Qd[i, j] = 0.5 * (Pw[i, j] + Pw[j, i])
 
 
 @njit(cache=True, fastmath=_FM)
