@@ -783,8 +783,8 @@ _CO, _XLIM = _series_tables()
 
 # 3×3 blocks of the workspace wsp (K, 3, 3)
 _B, _D, _U, _V, _R, _J1, _J2, _PTG, _PVT, _PVG, _PVA, _PPT, _PPG, _PPA, _BJ3, _BJ4 = range(16)
-_G0, _G1, _G2, _SA, _SR, _TMP = range(16, 22)
-_NWSP = 22
+_G0, _G1, _G2, _SA, _SR, _TMP, _TMP2 = range(16, 23)
+_NWSP = 23
 # Φ_acc blocks (acc (8, 3, 3)): θθ, θbg, vθ, vbg, vba, pθ, pbg, pba (pv = t I, bias rows identity)
 _AR, _AX, _AY1, _AY2, _AY3, _AZ1, _AZ2, _AZ3 = range(8)
 
@@ -1029,33 +1029,28 @@ def _local_update(Pw, T, Tt, Qw, Z, wsp, acc, h):
 @njit(cache=True, fastmath=_FM)
 def _acc_update(acc, wsp, h):
     """Φ_acc blocks ← Φ Φ_acc (the product keeps Φ's block pattern; pv is t I, kept by the caller)."""
-    # new pθ, pbg, vθ, vbg use the old θ rows, so update bottom-up
-    _mm3(wsp, _PPT, acc, _AR, wsp, _TMP)
+    # the new p and v rows use the old θ rows, so update bottom-up, in place
     for i in range(3):
+        t0, t1, t2 = wsp[_PPT, i, 0], wsp[_PPT, i, 1], wsp[_PPT, i, 2]
+        s0, s1, s2 = wsp[_PVT, i, 0], wsp[_PVT, i, 1], wsp[_PVT, i, 2]
         for j in range(3):
-            acc[_AZ1, i, j] += wsp[_TMP, i, j] + h * acc[_AY1, i, j]
-    _mm3(wsp, _PPT, acc, _AX, wsp, _TMP)
-    for i in range(3):
-        for j in range(3):
-            acc[_AZ2, i, j] += wsp[_TMP, i, j] + wsp[_PPG, i, j] + h * acc[_AY2, i, j]
-            acc[_AZ3, i, j] += h * acc[_AY3, i, j] + wsp[_PPA, i, j]
-    _mm3(wsp, _PVT, acc, _AR, wsp, _TMP)
-    for i in range(3):
-        for j in range(3):
-            acc[_AY1, i, j] += wsp[_TMP, i, j]
-    _mm3(wsp, _PVT, acc, _AX, wsp, _TMP)
-    for i in range(3):
-        for j in range(3):
-            acc[_AY2, i, j] += wsp[_TMP, i, j] + wsp[_PVG, i, j]
-            acc[_AY3, i, j] += wsp[_PVA, i, j]
+            ar0, ar1, ar2 = acc[_AR, 0, j], acc[_AR, 1, j], acc[_AR, 2, j]
+            ax0, ax1, ax2 = acc[_AX, 0, j], acc[_AX, 1, j], acc[_AX, 2, j]
+            y1 = acc[_AY1, i, j]
+            y2 = acc[_AY2, i, j]
+            y3 = acc[_AY3, i, j]
+            acc[_AZ1, i, j] += t0 * ar0 + t1 * ar1 + t2 * ar2 + h * y1
+            acc[_AZ2, i, j] += t0 * ax0 + t1 * ax1 + t2 * ax2 + wsp[_PPG, i, j] + h * y2
+            acc[_AZ3, i, j] += h * y3 + wsp[_PPA, i, j]
+            acc[_AY1, i, j] = y1 + s0 * ar0 + s1 * ar1 + s2 * ar2
+            acc[_AY2, i, j] = y2 + s0 * ax0 + s1 * ax1 + s2 * ax2 + wsp[_PVG, i, j]
+            acc[_AY3, i, j] = y3 + wsp[_PVA, i, j]
     _mm3(wsp, _R, acc, _AX, wsp, _TMP)
+    _mm3(wsp, _R, acc, _AR, wsp, _TMP2)
     for i in range(3):
         for j in range(3):
             acc[_AX, i, j] = wsp[_TMP, i, j] + wsp[_PTG, i, j]
-    _mm3(wsp, _R, acc, _AR, wsp, _TMP)
-    for i in range(3):
-        for j in range(3):
-            acc[_AR, i, j] = wsp[_TMP, i, j]
+            acc[_AR, i, j] = wsp[_TMP2, i, j]
 
 
 @njit(cache=True, fastmath=_FM)
