@@ -13,14 +13,16 @@ logged, and skipped.
 
 from __future__ import annotations
 
+import io
 import logging
 import os
+import warnings
 from collections.abc import Iterator
 
 import numpy as np
 
 from eskf.errors import InputError
-from eskf.io._common import ImuChunk, ImuStream, JunkRow, parse_time_ns
+from eskf.io._common import TIME_UNITS_NS, ImuChunk, ImuStream, JunkRow, parse_time_ns
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +35,28 @@ def _is_float(tok: str) -> bool:
         return True
     except ValueError:
         return False
+
+
+def fast_kernels():
+    """The compiled parser and formatter ``(parse_rows, format_fixed_rows)``, or None without
+    numba (imported on first use)."""
+    global _KERNELS
+    if _KERNELS is False:
+        try:
+            from eskf.io._fastio import kernels
+        except ImportError:
+            _KERNELS = None
+        else:
+            _KERNELS = kernels()
+    return _KERNELS
+
+
+_KERNELS: tuple | None | bool = False
+
+
+def _fast_delim(delim) -> bool:
+    """True if the compiled parser can split on ``delim`` (one ASCII byte, not a line break)."""
+    return isinstance(delim, str) and len(delim) == 1 and ord(delim) < 128 and delim not in "\r\n"
 
 
 def summarize_junk(junk: list[JunkRow]) -> str:
@@ -151,7 +175,14 @@ class DelimitedImuStream(ImuStream):
         return "non-numeric", None, "unparseable row"  # pragma: no cover
 
     def chunks(self, chunk_size: int = 65536) -> Iterator[ImuChunk]:
-        """Yield :class:`~eskf.io.ImuChunk` blocks of up to ``chunk_size`` samples."""
+        """Yield :class:`~eskf.io.ImuChunk` blocks of up to ``chunk_size`` samples.
+
+        The file is read in blocks of bytes. Each block's rows are parsed by the compiled
+        strict parser (:mod:`eskf.io._fastio`) where it can take them exactly, else by
+        ``numpy.loadtxt`` (exact int64 time, correctly rounded floats) if the whole rest of the
+        block parses that way, else row by row in Python, which is the reference behaviour
+        (junk rows, error messages); all three give the same values.
+        """
         path = self.path
         try:
             size = os.path.getsize(path)
@@ -176,51 +207,166 @@ class DelimitedImuStream(ImuStream):
         t_buf: list[int] = []
         v_buf: list[list[float]] = []
         l_buf: list[int] = []
+        segs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        n_segs = 0
         consumed = 0
         n_rows = 0
+        lineno = 0
+
+        kern = None
+        if nf is not None and _fast_delim(delim) and (comment is None or len(comment) == 1):
+            k = fast_kernels()
+            kern = k[0] if k is not None else None
+        udig = {"ns": 0, "us": 3, "µs": 3, "ms": 6, "s": 9}.get(unit, -1)
+        if udig < 0:
+            kern = None
+        if kern is not None:
+            roles = np.full(nf, -1, dtype=np.int64)
+            for slot, ci in enumerate(cols):
+                roles[ci] = slot
+            d_byte = ord(delim)
+            c_byte = comment[0] if comment is not None else -1
+        block = int(min(1 << 22, max(1 << 16, chunk_size * 128)))
+
+        def slow_line(raw: bytes, lineno: int) -> None:
+            # the reference per-row path
+            text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+            fields = text.split(delim)
+            try:
+                if len(fields) < need or (nf is not None and len(fields) != nf):
+                    raise ValueError
+                tok = fields[ti]
+                t = int(tok) if (fast_int and tok.isdigit()) else parse_time_ns(tok, unit)
+                vals = [float(fields[i]) for i in vi]
+            except (ValueError, IndexError):
+                reason, col, msg = self._classify(text, fields)
+                jr = JunkRow(lineno, reason, text[:80])
+                if self.strict and reason == "bad time":
+                    # a complete numeric row whose time does not parse in the unit: not junk
+                    raise InputError(msg, file=path, line=lineno, column=col) from None
+                if self.strict:
+                    pending.append((jr, InputError(msg, file=path, line=lineno, column=col)))
+                else:
+                    self.junk.append(jr)
+                return
+            if pending:
+                raise pending[0][1]
+            t_buf.append(t)
+            v_buf.append(vals)
+            l_buf.append(lineno)
+
+        def flush_lists() -> None:
+            nonlocal t_buf, v_buf, l_buf, n_segs
+            if t_buf:
+                segs.append(
+                    (
+                        np.array(t_buf, dtype=np.int64),
+                        np.array(v_buf, dtype=np.float64).reshape(-1, 6),
+                        np.array(l_buf, dtype=np.int64),
+                    )
+                )
+                n_segs += len(t_buf)
+                t_buf, v_buf, l_buf = [], [], []
+
+        def take(n: int):
+            nonlocal segs, n_segs
+            flush_lists()
+            if len(segs) == 1:
+                t, v, ln = segs[0]
+            else:
+                t = np.concatenate([s[0] for s in segs])
+                v = np.concatenate([s[1] for s in segs])
+                ln = np.concatenate([s[2] for s in segs])
+            segs = [(t[n:], v[n:], ln[n:])] if n < len(t) else []
+            n_segs = len(t) - n
+            return t[:n], v[:n], ln[:n]
+
         with fh:
-            lineno = 0
-            for raw in fh:
+            while lineno < self.header_lines:
+                raw = fh.readline()
+                if not raw:
+                    break
                 lineno += 1
                 consumed += len(raw)
-                if lineno <= self.header_lines:
-                    continue
-                if comment is not None and raw.startswith(comment):
-                    continue
-                text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
-                fields = text.split(delim)
-                try:
-                    if len(fields) < need or (nf is not None and len(fields) != nf):
-                        raise ValueError
-                    tok = fields[ti]
-                    t = int(tok) if (fast_int and tok.isdigit()) else parse_time_ns(tok, unit)
-                    vals = [float(fields[i]) for i in vi]
-                except (ValueError, IndexError):
-                    reason, col, msg = self._classify(text, fields)
-                    jr = JunkRow(lineno, reason, text[:80])
-                    if self.strict and reason == "bad time":
-                        # a complete numeric row whose time does not parse in the unit: not junk
-                        raise InputError(msg, file=path, line=lineno, column=col) from None
-                    if self.strict:
-                        pending.append((jr, InputError(msg, file=path, line=lineno, column=col)))
+            leftover = b""
+            eof = False
+            while not eof:
+                blk = fh.read(block)
+                if blk:
+                    data = leftover + blk
+                    cut = data.rfind(b"\n") + 1
+                    if cut == 0:
+                        leftover = data
+                        continue
+                    data, leftover = data[:cut], data[cut:]
+                else:
+                    eof = True
+                    data, leftover = leftover, b""
+                    if not data:
+                        break
+                consumed += len(data)
+                n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
+                pos = 0
+                end = len(data)
+                if kern is not None:
+                    buf = np.frombuffer(data, dtype=np.uint8)
+                    t_out = np.empty(n_lines, np.int64)
+                    v_out = np.empty((n_lines, 6), np.float64)
+                    l_out = np.empty(n_lines, np.int64)
+                    n_out = 0
+                    misses = 0
+                    while pos < end:
+                        got, pos, used = kern(
+                            buf, pos, end, nf, d_byte, c_byte, roles, udig, t_out, v_out, l_out, n_out, lineno
+                        )
+                        lineno += used
+                        if got:
+                            if pending:
+                                raise pending[0][1]
+                            flush_lists()
+                            segs.append((t_out[n_out : n_out + got], v_out[n_out : n_out + got], l_out[n_out : n_out + got]))
+                            n_segs += got
+                            n_out += got
+                        if pos >= end:
+                            break
+                        misses += 1
+                        if misses > 32:
+                            break
+                        nl = data.find(b"\n", pos)
+                        nxt = end if nl < 0 else nl + 1
+                        lineno += 1
+                        if comment is None or not data.startswith(comment, pos):
+                            slow_line(data[pos:nxt], lineno)
+                        pos = nxt
+                if pos < end:
+                    rest = data[pos:] if pos else data
+                    got = self._loadtxt_block(rest, lineno, comment)
+                    if got is not None:
+                        if pending and len(got[0]):
+                            raise pending[0][1]
+                        flush_lists()
+                        segs.append(got)
+                        n_segs += len(got[0])
+                        lineno += rest.count(b"\n") + (0 if rest.endswith(b"\n") else 1)
                     else:
-                        self.junk.append(jr)
-                    continue
-                if pending:
-                    raise pending[0][1]
-                t_buf.append(t)
-                v_buf.append(vals)
-                l_buf.append(lineno)
-                if len(t_buf) >= chunk_size:
-                    n_rows += len(t_buf)
+                        pieces = rest.split(b"\n")
+                        if rest.endswith(b"\n"):
+                            pieces.pop()
+                        for raw in pieces:
+                            lineno += 1
+                            if comment is not None and raw.startswith(comment):
+                                continue
+                            slow_line(raw, lineno)
+                while n_segs + len(t_buf) >= chunk_size:
+                    n_rows += chunk_size
                     self.progress = consumed / size if size else 1.0
-                    yield self._make_chunk(t_buf, v_buf, l_buf)
-                    t_buf, v_buf, l_buf = [], [], []
+                    yield self._make_chunk(*take(chunk_size))
         self.junk.extend(jr for jr, _ in pending)
-        if t_buf:
-            n_rows += len(t_buf)
+        if n_segs + len(t_buf):
+            n_left = n_segs + len(t_buf)
+            n_rows += n_left
             self.progress = 1.0
-            yield self._make_chunk(t_buf, v_buf, l_buf)
+            yield self._make_chunk(*take(n_left))
         self.progress = 1.0
         self.n_rows = n_rows
         if n_rows == 0:
@@ -237,6 +383,62 @@ class DelimitedImuStream(ImuStream):
             )
         if self.junk and self.strict:
             log.warning("%s: skipped trailing %s", path, summarize_junk(self.junk))
+
+    def _loadtxt_block(self, data: bytes, lineno: int, comment: bytes | None):
+        """Rows of ``data`` (whole lines) by ``numpy.loadtxt``, or None if any row needs the
+        per-row path (comment or junk row, wrong field count, time not an integer)."""
+        nf = self.n_fields
+        if nf is None or not data:
+            return None
+        if comment is not None and (data.startswith(comment) or b"\n" + comment in data):
+            return None
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            return None
+        n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
+        cols = self.columns
+        delim = self.delimiter
+        if delim is not None:
+            if len(delim) != 1 or "\r" in text.replace("\r\n", "\n"):
+                return None
+            b = np.frombuffer(data if data.endswith(b"\n") else data + b"\n", dtype=np.uint8)
+            nl = np.flatnonzero(b == 10)
+            cum = np.cumsum(b == ord(delim))[nl]
+            per_line = np.diff(cum, prepend=0)
+            if (per_line != nf - 1).any():
+                return None
+            dt = np.dtype([("t", "<i8")] + [(f"v{k}", "<f8") for k in range(6)])
+            kw = {"usecols": cols}
+        else:
+            fields = [(f"f{k}", "<f8") for k in range(nf)]
+            fields[cols[0]] = ("t", "<i8")
+            for k, ci in enumerate(cols[1:]):
+                fields[ci] = (f"v{k}", "<f8")
+            dt = np.dtype(fields)
+            kw = {}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                a = np.loadtxt(io.StringIO(text), delimiter=delim, dtype=dt, comments=None, ndmin=1, **kw)
+        except (ValueError, TypeError, UserWarning, DeprecationWarning):
+            return None
+        if a.shape[0] != n_lines:
+            return None  # empty or blank rows were skipped
+        t = a["t"]
+        f = TIME_UNITS_NS.get(self.time_unit)
+        if f is None:
+            return None
+        if f != 1:
+            lim = np.iinfo(np.int64).max // f
+            if (np.abs(t) > lim).any() or (t == np.iinfo(np.int64).min).any():
+                return None
+            t = t * f
+        v = np.empty((a.shape[0], 6), dtype=np.float64)
+        for k in range(6):
+            v[:, k] = a[f"v{k}"]
+        line = np.arange(lineno + 1, lineno + 1 + n_lines, dtype=np.int64)
+        return np.ascontiguousarray(t, dtype=np.int64), v, line
 
     def _make_chunk(self, t_buf, v_buf, l_buf) -> ImuChunk:
         t_ns = np.array(t_buf, dtype=np.int64)

@@ -167,6 +167,17 @@ def read_euroc_state(path) -> StateTrajectory:
     """
     path = os.fspath(path)
     t_list, v_list, l_list = [], [], []
+    for lineno, t, vals in iter_euroc_state_rows(path):
+        t_list.append(t)
+        v_list.append(vals)
+        l_list.append(lineno)
+    return euroc_state_from_rows(path, t_list, v_list, l_list)
+
+
+def iter_euroc_state_rows(path):
+    """Yield ``(line, t_ns, 16 floats)`` per data row of a EuRoC state CSV, raising
+    :class:`InputError` at the first malformed row (the checks of :func:`read_euroc_state`
+    that need one row only)."""
     try:
         fh = open(path, encoding="utf-8", errors="replace", newline=None)
     except FileNotFoundError:
@@ -198,9 +209,11 @@ def read_euroc_state(path) -> StateTrajectory:
                         line=lineno,
                         column=c + 1,
                     ) from None
-            t_list.append(t)
-            v_list.append(vals)
-            l_list.append(lineno)
+            yield lineno, t, vals
+
+
+def euroc_state_from_rows(path, t_list, v_list, l_list) -> StateTrajectory:
+    """The :class:`StateTrajectory` of parsed EuRoC state rows (checks of whole columns)."""
     if not t_list:
         raise InputError("no data rows; expected EuRoC ground-truth states", file=path)
     t_ns = np.array(t_list, dtype=np.int64)

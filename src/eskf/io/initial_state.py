@@ -21,8 +21,13 @@ import numpy as np
 
 from eskf.errors import InputError
 from eskf.io._common import ImuChunk, ns_to_seconds_str
-from eskf.io.euroc import StateTrajectory, read_euroc_state
-from eskf.io.tum import read_tum
+from eskf.io.euroc import (
+    StateTrajectory,
+    euroc_state_from_rows,
+    iter_euroc_state_rows,
+    read_euroc_state,
+)
+from eskf.io.tum import iter_tum_rows, read_tum, tum_from_rows
 
 __all__ = [
     "InitialState",
@@ -60,8 +65,20 @@ class InitialState:
     source: str = ""
 
 
-def read_pose_or_state(path) -> StateTrajectory:
+def read_pose_or_state(path, near_ns: int | None = None) -> StateTrajectory:
     """Read an initial-state file, detecting EuRoC state CSV (17 fields) or TUM (8 fields).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    near_ns : int, optional
+        Read only what :func:`interpolate_state` needs at this time: the file is streamed and
+        reading stops two rows after ``near_ns``; the result holds the first row, the two rows
+        at or before ``near_ns`` and the two after it (or, if ``near_ns`` is before the file,
+        its first and last rows), so memory is bounded for any file length and the
+        interpolated state is the same as from the whole file. Rows read are checked as in a
+        full read (malformed rows, non-finite values, order); rows after the stop are not read.
 
     Raises
     ------
@@ -84,15 +101,76 @@ def read_pose_or_state(path) -> StateTrajectory:
         else:
             raise InputError("no data rows; expected a ground-truth state or TUM pose file", file=path)
     if n_comma == 17:
-        return read_euroc_state(path)
+        if near_ns is None:
+            return read_euroc_state(path)
+        return _read_window(path, near_ns, iter_euroc_state_rows(path), euroc_state_from_rows)
     if n_space == 8:
-        return read_tum(path)
+        if near_ns is None:
+            return read_tum(path)
+        return _read_window(path, near_ns, iter_tum_rows(path), tum_from_rows)
     raise InputError(
         f"row has {n_space} fields; expected 8 (TUM: t tx ty tz qx qy qz qw) or 17 "
         "(EuRoC ground-truth state CSV)",
         file=path,
         line=lineno,
     )
+
+
+def first_time_ns(path) -> int:
+    """Time [ns] of the first row of an initial-state file (read as :func:`read_pose_or_state`
+    would, but stopping after that row)."""
+    return int(read_pose_or_state(path, near_ns=_FIRST).t_ns[0])
+
+
+_FIRST = object()
+
+
+def _read_window(path, near_ns, rows, build) -> StateTrajectory:
+    """See ``near_ns`` of :func:`read_pose_or_state` (``_FIRST``: the first row only)."""
+    import math
+
+    if near_ns is _FIRST:
+        for row in rows:
+            return build(path, [row[1]], [row[2]], [row[0]])
+        return build(path, [], [], [])
+    near_ns = int(near_ns)
+
+    first = last = None
+    before: list = []  # the last two rows at or before near_ns
+    after: list = []  # up to two rows after it
+    bad_val = bad_norm = bad_order = None
+    prev = None
+    for row in rows:
+        if bad_val is None and not all(math.isfinite(x) for x in row[2]):
+            bad_val = row
+        if bad_norm is None and len(row[2]) == 7 and math.hypot(*row[2][3:7]) < 0.5:
+            bad_norm = row  # TUM: the full read's quaternion-norm check
+        if bad_order is None and prev is not None and row[1] <= prev[1]:
+            bad_order = (prev, row)
+        prev = row
+        if first is None:
+            first = row
+        if row[1] <= near_ns:
+            before = before[-1:] + [row]
+        elif first[1] > near_ns:
+            last = row  # outside the span: keep reading for the span's end (error message)
+        else:
+            after.append(row)
+            if len(after) >= 2:
+                break
+    if first is None:
+        return build(path, [], [], [])
+    if bad_val is not None:
+        build(path, [bad_val[1]], [bad_val[2]], [bad_val[0]])  # raises the full read's error
+    if bad_norm is not None:
+        build(path, [bad_norm[1]], [bad_norm[2]], [bad_norm[0]])
+    kept = [first] + [r for r in before + after + ([last] if last is not None else []) if r[0] != first[0]]
+    if bad_order is not None:
+        # the full read's order check (it comes after the per-column checks on the kept rows)
+        build(path, [r[1] for r in kept if r[0] < bad_order[0][0]] + [bad_order[0][1], bad_order[1][1]],
+              [r[2] for r in kept if r[0] < bad_order[0][0]] + [bad_order[0][2], bad_order[1][2]],
+              [r[0] for r in kept if r[0] < bad_order[0][0]] + [bad_order[0][0], bad_order[1][0]])
+    return build(path, [r[1] for r in kept], [r[2] for r in kept], [r[0] for r in kept])
 
 
 def central_difference_velocity(t_ns: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -43,6 +43,16 @@ def read_tum(path) -> StateTrajectory:
     """
     path = os.fspath(path)
     t_list, v_list, l_list = [], [], []
+    for lineno, t, row in iter_tum_rows(path):
+        t_list.append(t)
+        v_list.append(row)
+        l_list.append(lineno)
+    return tum_from_rows(path, t_list, v_list, l_list)
+
+
+def iter_tum_rows(path):
+    """Yield ``(line, t_ns, 7 floats)`` per pose row, raising :class:`InputError` at the first
+    malformed row (the checks of :func:`read_tum` that need one row only)."""
     try:
         fh = open(path, encoding="utf-8", errors="replace")
     except FileNotFoundError:
@@ -71,9 +81,11 @@ def read_tum(path) -> StateTrajectory:
                     raise InputError(
                         f"expected a number, got {fields[c][:40]!r}", file=path, line=lineno, column=c + 1
                     ) from None
-            t_list.append(t)
-            v_list.append(row)
-            l_list.append(lineno)
+            yield lineno, t, row
+
+
+def tum_from_rows(path, t_list, v_list, l_list) -> StateTrajectory:
+    """The :class:`StateTrajectory` of parsed TUM rows (checks of whole columns)."""
     if not t_list:
         raise InputError("no pose rows; expected 'timestamp tx ty tz qx qy qz qw' rows", file=path)
     a = np.array(v_list)
@@ -102,8 +114,15 @@ def read_tum(path) -> StateTrajectory:
     )
 
 
+_TUM_DECIMALS = np.array([9, 9, 9, 12, 12, 12, 12], dtype=np.int64)
+
+
 def format_tum_rows(t_ns, p_G, q_IG) -> str:
     """Format rows ``t tx ty tz qx qy qz qw`` (t exact to the ns, q_IG numbers unchanged).
+
+    Positions with 9 decimals, quaternions with 12, exactly as Python's ``f"{x:.9f}"`` /
+    ``f"{x:.12f}"`` (the compiled formatter of :mod:`eskf.io._fastio` when numba is available,
+    Python for the rows it declines, e.g. non-finite values).
 
     Parameters
     ----------
@@ -114,6 +133,34 @@ def format_tum_rows(t_ns, p_G, q_IG) -> str:
     q_IG : array_like, shape (N, 4)
         JPL quaternions x, y, z, w (= Hamilton body-to-world).
     """
+    from eskf.io._text import fast_kernels
+
+    t_ns = np.asarray(t_ns)
+    p_G = np.asarray(p_G)
+    q_IG = np.asarray(q_IG)
+    k = fast_kernels()
+    if k is None or t_ns.shape[0] == 0 or p_G.shape != (t_ns.shape[0], 3) or q_IG.shape != (t_ns.shape[0], 4):
+        return _format_tum_rows_py(t_ns, p_G, q_IG)
+    t = np.ascontiguousarray(t_ns, dtype=np.int64)
+    vals = np.empty((t.shape[0], 7), dtype=np.float64)
+    vals[:, :3] = p_G
+    vals[:, 3:] = q_IG
+    out = np.empty(t.shape[0] * 200, dtype=np.uint8)
+    parts = []
+    r0 = 0
+    while r0 < t.shape[0]:
+        nb, bad = k[1](t[r0:], vals[r0:], _TUM_DECIMALS, 32, out)
+        parts.append(out[:nb].tobytes().decode("ascii"))
+        if bad < 0:
+            break
+        r = r0 + bad
+        parts.append(_format_tum_rows_py(t[r : r + 1], p_G[r : r + 1], q_IG[r : r + 1]))
+        r0 = r + 1
+    return "".join(parts)
+
+
+def _format_tum_rows_py(t_ns, p_G, q_IG) -> str:
+    """Reference (pure Python) implementation of :func:`format_tum_rows`."""
     out = []
     for t, p, q in zip(np.asarray(t_ns), np.asarray(p_G), np.asarray(q_IG), strict=True):
         out.append(
