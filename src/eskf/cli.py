@@ -258,7 +258,8 @@ def _initial_state(args, cfg, stream, t0_ns, time_unit):
     ba = np.array(ic.accel_bias, float)
     truth = None
     if args.init:
-        traj = read_pose_or_state(args.init)
+        # only the rows around t0: a long ground truth is streamed, not loaded
+        traj = read_pose_or_state(args.init, near_ns=t0_ns)
         truth = traj
         ini = interpolate_state(traj, t0_ns)
         v = ini.v_G if ic.velocity is None else np.array(ic.velocity, float)
@@ -377,9 +378,9 @@ def cmd_propagate(args) -> int:
             first_ns = _first_sample_ns(stream)
         t0_ns = _parse_time_arg(args.t_from, first_ns, "--from")
     elif args.init:
-        from eskf.io.initial_state import read_pose_or_state
+        from eskf.io.initial_state import first_time_ns
 
-        t0_ns = int(read_pose_or_state(args.init).t_ns[0])
+        t0_ns = first_time_ns(args.init)
     else:
         t0_ns = first_ns = _first_sample_ns(stream)
     t1_ns = _parse_time_arg(args.to, t0_ns, "--to") if args.to is not None else None
@@ -397,10 +398,17 @@ def cmd_propagate(args) -> int:
         )
 
     state0, init_src, truth = _initial_state(args, cfg, stream, t0_ns, time_unit)
+    truth_is_init = truth is not None  # a window of the --init file around t0
     if args.truth:
         from eskf.io.initial_state import read_pose_or_state
 
         truth = read_pose_or_state(args.truth)
+        truth_is_init = False
+    elif truth_is_init and log_traj is not None:
+        from eskf.io.initial_state import read_pose_or_state
+
+        truth = read_pose_or_state(args.init)  # the whole file, for the recording
+        truth_is_init = False
     P0 = cfg.initial_covariance()
     at_ns = _read_times(args.at) if args.at else None
 
@@ -501,6 +509,10 @@ def cmd_propagate(args) -> int:
             f"eskf: final 1-sigma position [{', '.join(f'{x:.4g}' for x in sig_p)}] m, "
             f"attitude [{', '.join(f'{x:.4g}' for x in sig_th)}] deg",
         ]
+        if truth_is_init:
+            from eskf.io.initial_state import read_pose_or_state
+
+            truth = read_pose_or_state(args.init, near_ns=summ.t_end_ns)  # streamed, bounded memory
         if truth is not None and truth.p_G is not None:
             err = _final_error(truth, summ)
             if err is not None:
