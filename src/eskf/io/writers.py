@@ -176,8 +176,13 @@ class CovarianceWriter:
         with zipfile.ZipFile(self.path, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
             self._entry(zf, "t_ns", self._t, "<i8", (n,))
             self._t.seek(0)
-            t = np.frombuffer(self._t.read(), dtype="<i8")
-            zf.writestr("t.npy", _npy_bytes(t.astype(np.float64) * 1e-9))
+            with zf.open("t.npy", "w", force_zip64=True) as out:  # in blocks: bounded memory
+                np.lib.format.write_array_header_1_0(out, {"descr": "<f8", "fortran_order": False, "shape": (n,)})
+                while True:
+                    buf = self._t.read(1 << 22)
+                    if not buf:
+                        break
+                    out.write((np.frombuffer(buf, dtype="<i8").astype(np.float64) * 1e-9).astype("<f8").tobytes())
             self._entry(zf, "P" if self.kind == "full" else "P_diag", self._P, "<f8", shape)
             zf.writestr("kind.npy", _npy_bytes(np.array(self.kind)))
             zf.writestr("error_state_order.npy", _npy_bytes(np.array("theta,bg,v,ba,p")))
