@@ -19,9 +19,15 @@ matters; avoid Taylor-1 Φ (it drops the p/θ coupling within a step).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 __all__ = ["discretize", "phi_matrix", "QD_METHODS", "PHI_METHODS"]
+
+
+def expm(A):
+    """``scipy.linalg.expm`` (imported on first use, so ``import eskf`` does not load scipy)."""
+    from scipy.linalg import expm as _expm
+
+    return _expm(A)
 
 QD_METHODS = ("van_loan", "trapezoid", "taylor3", "phi_q_phi", "simple")
 PHI_METHODS = ("expm", "taylor1", "taylor2", "taylor3", "taylor4", "taylorN")
