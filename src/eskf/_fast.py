@@ -6,10 +6,28 @@ time a fast propagation is requested, so ``import eskf`` never loads numba.
 
 What the kernel computes (the same as the reference loop ``Propagator._run``)
 -------------------------------------------------------------------------------
-One ``@njit(cache=True)`` function runs the whole batch: per interval it integrates the nominal
-state (``euler``, ``midpoint``, ``trapezoid`` or ``rk4``, same formulas and inputs at start /
-middle / end as :mod:`eskf.integrators`), forms ``F̄ = (F₀ + F₁)/2``, ``Ḡ = (G₀ + G₁)/2`` and
-discretises them *exactly* (Van Loan) without a 30×30 ``expm``:
+Per interval: integrate the nominal state (``euler``, ``midpoint``, ``trapezoid`` or ``rk4``, same
+formulas and inputs at start / middle / end as :mod:`eskf.integrators`), form ``F̄ = (F₀ + F₁)/2``,
+``Ḡ = (G₀ + G₁)/2``, discretise them *exactly* (Van Loan) without a 30×30 ``expm``, update
+``P_II ← Φ P_II Φᵀ + Qd`` and ``Φ_acc ← Φ Φ_acc`` (no BLAS call in the kernel, so no threading
+pitfall). :func:`run_kernel` (plain Python, so each compiled path is compiled or loaded only when
+first used) dispatches to one of two compiled loops:
+
+**Closed form, ``_run_local``** — non-rotating frame, constant gravity, ``phi="expm"``, isotropic
+gyro and gyro-bias densities (the defaults: about 0.6–0.9 µs per sample on the development
+machine, ~8× the generic loop). With ``A = −⌊w̄×⌋`` and ``J_k`` the k-fold integrals of ``e^{As}``
+(each ``c₀I + c₁A + c₂A²``, scalar coefficients from tabulated power series in ``−|w̄|²h²``, exact
+to rounding and free of the cancellation of ``h − sin(θ)/|w̄|``-type closed forms):
+``Φθθ = J₀, Φθbg = −J₁, Φvθ = B J₁, Φvbg = −B J₂, Φvba = D h, Φpθ = B J₂, Φpbg = −B J₃,
+Φpv = h I, Φpba = D h²/2``; ``Qd`` in closed form from ``∫ J_a J_bᵀ ds`` (a few Gram products of
+B, B⌊w̄×⌋ and D). Intervals with ``|w̄|Δt > 2`` are split into equal sub-steps of the same F̄.
+``P`` is updated by two block-sparse row passes over a 16-column padded copy and a transpose;
+``Φ_acc`` is kept as its eight non-trivial 3×3 blocks (the product keeps Φ's pattern). See the
+comment block above ``_series_tables`` for the derivation, and tests/test_fast_path.py for the
+checks against scipy's Van Loan and against the generic loop.
+
+**Generic series, ``_run_generic``** — every other supported case (ECEF/rotating frames, WGS-84
+gravitation, ``phi="taylorN"``, per-axis gyro densities):
 
 * the error state is split into the dynamic part ``x = [δθ, ṽ, p̃]`` (9) and the biases
   ``b = [b̃_g, b̃_a]`` (6, constant); ``F̄ = [[X, Y], [0, 0]]``, so
@@ -21,8 +39,7 @@ discretises them *exactly* (Van Loan) without a 30×30 ``expm``:
   a term falls below 1e-17 of the sum;
 * for large ``‖XΔt‖`` (> 0.5, e.g. dt = 0.1 s with fast rotation) scaling and squaring:
   the step is split into 2^s sub-steps and recombined (``Qd ← Qd + Φ Qd Φᵀ``, ``Φ ← Φ²``);
-* ``P_II ← Φ P_II Φᵀ + Qd`` and ``Φ_acc ← Φ Φ_acc`` with explicit loops over the non-zero
-  columns of Φ (no BLAS call in the kernel, so no threading pitfall).
+* ``P_II`` and ``Φ_acc`` with explicit loops over the non-zero columns of Φ.
 
 ``phi="taylorN"`` is supported (Φ truncated at order N, Qd still Van Loan, as the reference).
 Gravity: constant vectors and :class:`eskf.earth.Wgs84Gravitation` (gradient by complex step,
@@ -34,7 +51,8 @@ Compilation cache (``cache=True``): with an editable install the compiled code i
 ``src/eskf/__pycache__`` (``*.nbi``/``*.nbc``); with a wheel in ``site-packages/eskf/__pycache__``
 when writable, else numba falls back to a per-user cache directory. ``NUMBA_CACHE_DIR`` overrides
 both (checked: a fresh directory is filled on the first run and reused by the next process).
-A cold compile takes ~20–25 s on the 2-core development machine; loading the cache ~0.35 s.
+A cold compile of the default (closed-form) path takes ~20 s on the 2-core development machine,
+the generic path another ~25 s the first time it is used; loading the cache ~0.25–0.35 s.
 """
 
 from __future__ import annotations
@@ -1252,7 +1270,6 @@ def _local_dense(Bb, Db, w, qc, h, Phi, Qd):
             Qd[i, j] = 0.5 * (Pw[i, j] + Pw[j, i])
 
 
-@njit(cache=True, fastmath=_FM)
 def run_kernel(
     tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, rotating, gmode, gvec, gpar,
     method, hold, phi_order, record, hq, hv, hp, hPd, hP,
@@ -1262,11 +1279,12 @@ def run_kernel(
     record: 0 nothing, 1 states + diag(P), 2 also full P, into hq (M,4), hv, hp (M,3),
     hPd (M,15), hP (M,15,15). Non-rotating frames with constant gravity, ``phi="expm"`` and
     isotropic gyro / gyro-bias densities take the closed-form path (:func:`_run_local`), the rest
-    the generic series (:func:`_run_generic`).
+    the generic series (:func:`_run_generic`). This dispatcher is plain Python (~1 µs per call) so
+    that each compiled path is compiled (or loaded from the cache) only when first used.
     """
     if (
         not rotating and gmode == 0 and phi_order == 0
-        and qc[0] == qc[1] and qc[1] == qc[2] and qc[3] == qc[4] and qc[4] == qc[5]
+        and qc[0] == qc[1] == qc[2] and qc[3] == qc[4] == qc[5]
     ):
         return _run_local(tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, gvec, gpar, method, hold,
                           record, hq, hv, hp, hPd, hP)
