@@ -42,7 +42,8 @@ import eskf
 from eskf import FigureEightTrajectory, ImuNoise, LocalFrame, Propagator, simulate_imu
 from eskf.quaternion import quat_inverse, quat_log, quat_multiply, quat_to_rot, skew
 
-EUROC = Path("/work/shared/data/euroc_mh01/imu0.csv")
+# the shared data folder beside the project (../shared/data), as the tests locate it
+EUROC = Path(__file__).resolve().parents[2] / "shared" / "data" / "euroc_mh01" / "imu0.csv"
 # EuRoC ADIS16448 (imu0_sensor.yaml)
 NOISE = ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3)
 G = 9.81
@@ -278,7 +279,10 @@ def main(argv=None):
                 qn, vn, pn, _ = naive_run(st, P0, t, w, a, Qc)
                 accuracy.append((name, "numpy naive (expm per sample)", *errors(qn, pn, tq, tp)))
             if gtsam is not None:
-                accuracy.append((name, "GTSAM CombinedIMU", *gtsam_errors(out["gtsam"][0], tq, tp)))
+                accuracy.append((name, "GTSAM CombinedIMU (sample k held)", *gtsam_errors(out["gtsam"][0], tq, tp)))
+                # the fairer reading of point samples for a per-interval API: the interval mean
+                ns_avg, _ = gtsam_run(params, st, t, 0.5 * (w[:-1] + w[1:]), 0.5 * (a[:-1] + a[1:]))
+                accuracy.append((name, "GTSAM CombinedIMU (interval mean)", *gtsam_errors(ns_avg, tq, tp)))
 
     # ------------------------------------------------------------------------ VIO case
     rec_v = rec60
