@@ -234,25 +234,67 @@ def _two_prod(a, b):
     err = ((ah * bh - p) + ah * bl + al * bh) + al * bl
     return p, err
 
-@njit(cache=True, nogil=True)
-def _put_uint(out, o, v, width):
-    """Write v (>= 0) with at least ``width`` digits (zero-padded) at out[o:]; return end."""
+#: "00" .. "99" as ASCII bytes (two digits per table entry).
+DIG2 = np.frombuffer("".join(f"{k:02d}" for k in range(100)).encode("ascii"), dtype=np.uint8).copy()
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _ndigits(v):
+    """Number of decimal digits of v >= 0 (at least 1)."""
     nd = 1
-    t = v
-    while t >= 10:
-        t //= 10
+    p = np.int64(10)
+    while nd < 19 and v >= p:
         nd += 1
-    if nd < width:
-        nd = width
-    k = o + nd - 1
-    while k >= o:
-        out[k] = 48 + v % 10
-        v //= 10
-        k -= 1
+        p *= 10
+    return nd
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _put_8(out, o, v, dig2):
+    """Write the 8 digits of 0 <= v < 10^8 (zero-padded) at out[o:o+8] (two independent
+    4-digit halves in 32-bit arithmetic: short dependency chains)."""
+    u = np.uint32(v)
+    hi = u // np.uint32(10000)
+    lo = u - hi * np.uint32(10000)
+    h1 = hi // np.uint32(100)
+    h2 = hi - h1 * np.uint32(100)
+    l1 = lo // np.uint32(100)
+    l2 = lo - l1 * np.uint32(100)
+    out[o] = dig2[2 * h1]
+    out[o + 1] = dig2[2 * h1 + 1]
+    out[o + 2] = dig2[2 * h2]
+    out[o + 3] = dig2[2 * h2 + 1]
+    out[o + 4] = dig2[2 * l1]
+    out[o + 5] = dig2[2 * l1 + 1]
+    out[o + 6] = dig2[2 * l2]
+    out[o + 7] = dig2[2 * l2 + 1]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _put_digits(out, o, v, nd, dig2):
+    """Write the ``nd`` lowest decimal digits of v >= 0 (zero-padded) at out[o:o+nd]; return end."""
+    k = o + nd
+    u = np.uint64(v)
+    while k - o >= 8:
+        q = u // np.uint64(100000000)
+        k -= 8
+        _put_8(out, k, u - q * np.uint64(100000000), dig2)
+        u = q
+    w = np.uint32(u)
+    while k - o >= 2:
+        q2 = w // np.uint32(100)
+        r = 2 * (w - q2 * np.uint32(100))
+        k -= 2
+        out[k] = dig2[r]
+        out[k + 1] = dig2[r + 1]
+        w = q2
+    if k > o:
+        out[o] = 48 + w
     return o + nd
 
-@njit(cache=True, nogil=True)
-def _put_fixed(out, o, x, d, scale, i10):
+
+@njit(cache=True, nogil=True, inline="always")
+def _put_fixed(out, o, x, d, scale, i10, dig2):
     """Write f"{x:.{d}f}" at out[o:]; return (ok, end)."""
     if not np.isfinite(x):
         return False, o
@@ -265,28 +307,35 @@ def _put_fixed(out, o, x, d, scale, i10):
     t = (p - fl) - 0.5
     sgn = t + err
     n = np.int64(fl)
-    if sgn > 0.0 or (sgn == 0.0 and (n & 1) == 1):
-        n += 1
-    if neg:
-        out[o] = 45
-        o += 1
-    ip = n // i10[d]
-    fp = n - ip * i10[d]
-    o = _put_uint(out, o, ip, 1)
+    # branch-free (the rounding direction and the sign are unpredictable)
+    n += np.int64(sgn > 0.0) | (np.int64(sgn == 0.0) & (n & 1))
+    out[o] = 45
+    o += np.int64(neg)
+    # integer part without a division: n // 10^d is floor(ax) or one off it (ax·10^d ~ n)
+    pw = i10[d]
+    ip = np.int64(np.floor(ax))
+    fp = n - ip * pw
+    adj = np.int64(fp >= pw) - np.int64(fp < 0)
+    ip += adj
+    fp -= adj * pw
+    o = _put_digits(out, o, ip, _ndigits(ip), dig2)
     if d > 0:
         out[o] = 46
-        o = _put_uint(out, o + 1, fp, d)
+        o = _put_digits(out, o + 1, fp, d, dig2)
     return True, o
+
 
 @njit(cache=True, nogil=True)
 def format_fixed_rows(t_ns, vals, decimals, sep, out):
     """Rows ``t vals...`` (t = exact ns as seconds with 9 decimals) into ``out``.
 
     Returns ``(n_bytes, bad_row)``; ``bad_row`` is the first row that must be formatted by
-    Python (-1 if none), output stops before it.
+    Python (-1 if none), output stops before it. ``out`` must hold the rows (a row takes at most
+    ``21 + sum(24 + decimals)`` bytes).
     """
     o = 0
     n, m = vals.shape
+    dig2 = DIG2
     for r in range(n):
         start = o
         t = t_ns[r]
@@ -296,17 +345,17 @@ def format_fixed_rows(t_ns, vals, decimals, sep, out):
             out[o] = 45
             o += 1
             t = -t
-        o = _put_uint(out, o, t // 1000000000, 1)
+        s = t // 1000000000
+        o = _put_digits(out, o, s, _ndigits(s), dig2)
         out[o] = 46
-        o = _put_uint(out, o + 1, t % 1000000000, 9)
+        o = _put_digits(out, o + 1, t - s * 1000000000, 9, dig2)
         for c in range(m):
             out[o] = sep
             o += 1
             d = decimals[c]
-            ok, o = _put_fixed(out, o, vals[r, c], d, P10[d], I10)
+            ok, o = _put_fixed(out, o, vals[r, c], d, P10[d], I10, dig2)
             if not ok:
                 return start, r
         out[o] = 10
         o += 1
     return o, -1
-
