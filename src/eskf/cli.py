@@ -421,7 +421,7 @@ def cmd_propagate(args) -> int:
     counters = StreamCounters()
     with AtomicOutputs() as outs:
         fh = outs.open(args.out, "w", encoding="utf-8", newline="\n")
-        writer = TrajectoryWriter(fh, args.format)
+        writer = TrajectoryWriter(fh, args.format, direct=True)  # utf-8, newline="\n"
         cov = CovarianceWriter(outs.path(args.covariance), kind=args.covariance_kind) if args.covariance else None
         rrd_tmp = outs.path(args.rrd) if args.rrd else None
         try:

@@ -133,6 +133,15 @@ def format_tum_rows(t_ns, p_G, q_IG) -> str:
     q_IG : array_like, shape (N, 4)
         JPL quaternions x, y, z, w (= Hamilton body-to-world).
     """
+    return b"".join(_tum_row_parts(t_ns, p_G, q_IG)).decode("ascii")
+
+
+_OUT: list = [np.empty(0, dtype=np.uint8)]  # reused output buffer of the compiled formatter
+
+
+def _tum_row_parts(t_ns, p_G, q_IG, buffer=False):
+    """The rows of :func:`format_tum_rows` as ASCII bytes-like pieces (memoryviews into a reused
+    buffer if ``buffer``: valid until the next call)."""
     from eskf.io._text import fast_kernels
 
     t_ns = np.asarray(t_ns)
@@ -140,23 +149,31 @@ def format_tum_rows(t_ns, p_G, q_IG) -> str:
     q_IG = np.asarray(q_IG)
     k = fast_kernels()
     if k is None or t_ns.shape[0] == 0 or p_G.shape != (t_ns.shape[0], 3) or q_IG.shape != (t_ns.shape[0], 4):
-        return _format_tum_rows_py(t_ns, p_G, q_IG)
+        return [_format_tum_rows_py(t_ns, p_G, q_IG).encode("ascii")]
     t = np.ascontiguousarray(t_ns, dtype=np.int64)
     vals = np.empty((t.shape[0], 7), dtype=np.float64)
     vals[:, :3] = p_G
     vals[:, 3:] = q_IG
-    out = np.empty(t.shape[0] * 200, dtype=np.uint8)
+    need = t.shape[0] * 200
+    out = _OUT[0] if buffer else None
+    if out is None or out.shape[0] < need:
+        out = np.empty(need, dtype=np.uint8)
+        if buffer:
+            _OUT[0] = out
+    mv = memoryview(out)
     parts = []
     r0 = 0
+    o = 0
     while r0 < t.shape[0]:
-        nb, bad = k[1](t[r0:], vals[r0:], _TUM_DECIMALS, 32, out)
-        parts.append(out[:nb].tobytes().decode("ascii"))
+        nb, bad = k[1](t[r0:], vals[r0:], _TUM_DECIMALS, 32, out[o:])
+        parts.append(mv[o : o + nb] if buffer else out[o : o + nb].tobytes())
+        o += nb
         if bad < 0:
             break
         r = r0 + bad
-        parts.append(_format_tum_rows_py(t[r : r + 1], p_G[r : r + 1], q_IG[r : r + 1]))
+        parts.append(_format_tum_rows_py(t[r : r + 1], p_G[r : r + 1], q_IG[r : r + 1]).encode("ascii"))
         r0 = r + 1
-    return "".join(parts)
+    return parts
 
 
 def _format_tum_rows_py(t_ns, p_G, q_IG) -> str:

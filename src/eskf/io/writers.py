@@ -29,7 +29,7 @@ import numpy as np
 
 from eskf.io._common import ns_to_seconds_str
 from eskf.io.euroc import EUROC_STATE_HEADER
-from eskf.io.tum import TUM_HEADER, format_tum_rows
+from eskf.io.tum import TUM_HEADER, _tum_row_parts, format_tum_rows
 
 __all__ = ["TrajectoryWriter", "CovarianceWriter", "TRAJECTORY_FORMATS", "CSV_HEADER"]
 
@@ -53,12 +53,17 @@ class TrajectoryWriter:
         Destination (opened by the caller, e.g. through :class:`~eskf.io._atomic.AtomicOutputs`).
     fmt : {"tum", "euroc", "csv"}
         Output format.
+    direct : bool
+        ``fh`` is a text file with an ASCII-compatible encoding (UTF-8) and no newline
+        translation (``newline="\\n"``): rows may then be written to ``fh.buffer`` as bytes,
+        skipping the str round trip.
     """
 
-    def __init__(self, fh, fmt: str = "tum"):
+    def __init__(self, fh, fmt: str = "tum", direct: bool = False):
         if fmt not in TRAJECTORY_FORMATS:
             raise ValueError(f"unknown trajectory format {fmt!r}")
         self.fh = fh
+        self.direct = direct
         self.fmt = fmt
         self.n_rows = 0
         header = {"tum": TUM_HEADER, "euroc": EUROC_STATE_HEADER, "csv": CSV_HEADER}[fmt]
@@ -89,7 +94,14 @@ class TrajectoryWriter:
         bg = z if bg is None else np.atleast_2d(bg)
         ba = z if ba is None else np.atleast_2d(ba)
         if self.fmt == "tum":
-            self.fh.write(format_tum_rows(t_ns, p, q))
+            raw = getattr(self.fh, "buffer", None) if self.direct else None
+            if raw is not None:
+                # ASCII rows straight to the binary layer (no str round trip)
+                self.fh.flush()
+                for part in _tum_row_parts(t_ns, p, q, buffer=True):
+                    raw.write(part)
+            else:
+                self.fh.write(format_tum_rows(t_ns, p, q))
         elif self.fmt == "euroc":
             rows = []
             for k in range(m):
@@ -151,8 +163,8 @@ class CovarianceWriter:
             raise ValueError("full covariance requested but only diagonals were given")
         else:
             P = P[:, :15]
-        self._t.write(np.ascontiguousarray(t_ns, dtype="<i8").tobytes())
-        self._P.write(np.ascontiguousarray(P, dtype="<f8").tobytes())
+        self._t.write(np.ascontiguousarray(t_ns, dtype="<i8").data)  # no intermediate bytes copy
+        self._P.write(np.ascontiguousarray(P, dtype="<f8").data)
         self.n += t_ns.size
 
     def _entry(self, zf, name, fh, dtype, shape):
