@@ -188,13 +188,17 @@ def propagate_stream(
                     state, P, t_rel, blk.omega, blk.accel, t_end=t_end, return_history=hist_mode
                 )
                 h = res.history
-                idx = np.arange(1, h.t.shape[0])
-                gidx = node_count + idx
-                sel = idx[(gidx % every) == 0]
-                if final and (h.t.shape[0] - 1) not in sel:
-                    sel = np.append(sel, h.t.shape[0] - 1)
-                node_count += h.t.shape[0] - 1
-                if sel.size:
+                nh = h.t.shape[0]
+                # nodes 1 .. nh-1 whose global index is a multiple of ``every``: a strided slice
+                # (views, no gather copies); the end node is appended on the final block
+                first = (-node_count) % every or every
+                sel = slice(first, nh, every)
+                n_sel = len(range(first, nh, every))
+                if final and (n_sel == 0 or (nh - 1 - first) % every != 0):
+                    sel = np.append(np.arange(first, nh, every), nh - 1)
+                    n_sel += 1
+                node_count += nh - 1
+                if n_sel:
                     t_out = epoch + np.rint(h.t[sel] * 1e9).astype(np.int64)
                     emit(
                         t_out,
