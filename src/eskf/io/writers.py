@@ -118,6 +118,10 @@ class TrajectoryWriter:
         self.n_rows += m
 
 
+#: Bytes per read when the temporary buffers are copied into the ``.npz`` (small: bounded memory).
+_COPY_BLOCK = 1 << 18
+
+
 class CovarianceWriter:
     """Stream time stamps and covariances into an ``.npz`` file (see the module docstring).
 
@@ -174,7 +178,7 @@ class CovarianceWriter:
                 out, {"descr": np.dtype(dtype).str, "fortran_order": False, "shape": shape}
             )
             while True:
-                buf = fh.read(1 << 22)
+                buf = fh.read(_COPY_BLOCK)
                 if not buf:
                     break
                 out.write(buf)
@@ -191,10 +195,12 @@ class CovarianceWriter:
             with zf.open("t.npy", "w", force_zip64=True) as out:  # in blocks: bounded memory
                 np.lib.format.write_array_header_1_0(out, {"descr": "<f8", "fortran_order": False, "shape": (n,)})
                 while True:
-                    buf = self._t.read(1 << 22)
+                    buf = self._t.read(_COPY_BLOCK)
                     if not buf:
                         break
-                    out.write((np.frombuffer(buf, dtype="<i8").astype(np.float64) * 1e-9).astype("<f8").tobytes())
+                    ts = np.frombuffer(buf, dtype="<i8").astype("<f8")
+                    ts *= 1e-9  # the same double as (t_ns as float64) * 1e-9
+                    out.write(ts.data)
             self._entry(zf, "P" if self.kind == "full" else "P_diag", self._P, "<f8", shape)
             zf.writestr("kind.npy", _npy_bytes(np.array(self.kind)))
             zf.writestr("error_state_order.npy", _npy_bytes(np.array("theta,bg,v,ba,p")))
