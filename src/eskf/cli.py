@@ -435,7 +435,7 @@ def cmd_propagate(args) -> int:
                     kept_pp.append(batch.P[:, 12:15, 12:15].copy())
 
             chunks = validate_chunks(
-                stream.chunks(16384),
+                stream.chunks(4096),
                 stream.path,
                 duplicates=cfg.propagation.duplicates,
                 gap_threshold_s=cfg.gap_threshold_s(),

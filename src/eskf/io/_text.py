@@ -226,7 +226,7 @@ class DelimitedImuStream(ImuStream):
                 roles[ci] = slot
             d_byte = ord(delim)
             c_byte = comment[0] if comment is not None else -1
-        block = int(min(1 << 22, max(1 << 16, chunk_size * 128)))
+        block = int(min(1 << 19, max(1 << 16, chunk_size * 128)))  # bytes per read: bounds the working set
 
         def slow_line(raw: bytes, lineno: int) -> None:
             # the reference per-row path
