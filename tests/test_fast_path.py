@@ -245,3 +245,168 @@ def test_import_eskf_does_not_import_numba():
     code = "import sys, eskf; assert 'numba' not in sys.modules, 'numba imported'; print('ok')"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert out.returncode == 0, out.stderr
+
+
+# ------------------------------------------------------- one compiled call per propagation
+def _vio_inputs(K=30, n=12, dup=False):
+    frame, traj = LocalFrame(), FigureEightTrajectory()
+    rec = simulate_imu(traj, frame, 200.0, 1.0)
+    s0 = traj.state_at(0.0).replace(bg=np.array([1e-3, -2e-3, 5e-4]), ba=np.array([0.02, -0.01, 0.03]))
+    P = _P0()
+    for _ in range(K):
+        P, _ = augment_clone(s0, P)
+    t, w, a = rec.t[:n], rec.omega_m[:n], rec.accel_m[:n]
+    if dup:
+        idx = np.sort(np.r_[np.arange(n), [3, 4, 4]])
+        t, w, a = t[idx], w[idx], a[idx]
+    return frame, s0, P, t, w, a, rec.t[n - 2] + 0.002
+
+
+def _same_result(r, f):
+    d = np.sqrt(np.diag(r.P))
+    assert (np.abs(f.P - r.P) / np.outer(d, d)).max() <= TOL
+    assert np.array_equal(f.P, f.P.T)
+    assert np.abs(f.Phi - r.Phi).max() <= TOL * np.abs(r.Phi).max()
+    dq = np.sqrt(np.diag(r.P)[:15])
+    assert (np.abs(f.Qd - r.Qd) / np.outer(dq, dq)).max() <= TOL
+    for name in ("q", "v", "p", "bg", "ba"):
+        want = getattr(r.state, name)
+        assert np.abs(getattr(f.state, name) - want).max() <= TOL * max(1.0, np.abs(want).max()), name
+    assert f.state.t == r.state.t
+    for name in ("n_samples_used", "n_steps", "n_duplicates", "n_gaps", "max_dt"):
+        assert getattr(f, name) == getattr(r, name), name
+    assert f.health.psd == r.health.psd and f.health.negative_diagonal == r.health.negative_diagonal
+
+
+@pytest.mark.parametrize("K", [0, 3, 30])
+@pytest.mark.parametrize("history", [False, "diag", "full"])
+def test_single_call_matches_reference(K, history):
+    frame, s0, P, t, w, a, t_end = _vio_inputs(K)
+    fast = Propagator(frame, NOISE)
+    ref = Propagator(frame, NOISE, backend="reference")
+    f = fast.propagate(s0, P, t, w, a, t_end=t_end, return_history=history)
+    assert fast._call is True  # the one-call path ran
+    r = ref.propagate(s0, P, t, w, a, t_end=t_end, return_history=history)
+    _same_result(r, f)
+    assert f.P.shape == P.shape and f.Phi.shape == (15, 15) and f.Qd.shape == (15, 15)
+    if not history:
+        assert f.history is None
+        return
+    hr, hf = r.history, f.history
+    assert np.array_equal(hf.t, hr.t)
+    for name in ("q", "v", "p", "bg", "ba"):
+        assert np.abs(getattr(hf, name) - getattr(hr, name)).max() <= 1e-9 * max(1.0, np.abs(getattr(hr, name)).max())
+    d = np.sqrt(hr.P_diag)
+    assert (np.abs(hf.P_diag - hr.P_diag) / (d * d)).max() <= TOL
+    if history == "full":
+        dd = d[:, :, None] * d[:, None, :]
+        assert (np.abs(hf.P - hr.P) / dd).max() <= TOL
+    else:
+        assert hf.P is None
+
+
+def test_single_call_inputs_not_modified_and_noncontiguous():
+    frame, s0, P, t, w, a, t_end = _vio_inputs(3)
+    P_in, t_in = P.copy(), t.copy()
+    prop = Propagator(frame, NOISE)
+    f = prop.propagate(s0, P, t, w, a, t_end=t_end)
+    assert np.array_equal(P, P_in) and np.array_equal(t, t_in)
+    # a non-contiguous view of P and Fortran-ordered samples give the same numbers
+    big = np.zeros((2 * P.shape[0], 2 * P.shape[0]))
+    big[::2, ::2] = P
+    g = prop.propagate(s0, big[::2, ::2], t, np.asfortranarray(w), np.asfortranarray(a), t_end=t_end)
+    assert np.array_equal(f.P, g.P) and np.array_equal(f.state.q, g.state.q)
+    # t_end defaults to the last sample
+    r = Propagator(frame, NOISE, backend="reference").propagate(s0, P, t, w, a)
+    _same_result(r, prop.propagate(s0, P, t, w, a))
+
+
+def test_single_call_duplicates_and_errors():
+    from eskf.errors import CoverageError, TimestampError
+
+    frame, s0, P, t, w, a, t_end = _vio_inputs(3, dup=True)
+    fast, ref = Propagator(frame, NOISE), Propagator(frame, NOISE, backend="reference")
+    f = fast.propagate(s0, P, t, w, a, t_end=t_end)
+    assert f.n_duplicates == 3
+    _same_result(ref.propagate(s0, P, t, w, a, t_end=t_end), f)
+    # errors: same type and message as the reference
+    tb = t.copy()
+    tb[6] = tb[5] - 1e-3
+    wn = w.copy()
+    wn[4, 1] = np.nan
+    cases = [
+        ((s0, P, tb, w, a), {"t_end": t_end}, TimestampError),
+        ((s0, P, t, wn, a), {"t_end": t_end}, TimestampError),
+        ((s0, P, t, w, a), {"t_end": t[-1] + 1.0}, CoverageError),
+        ((s0, P, t, w, a), {"t_end": s0.t - 1.0}, CoverageError),
+        ((s0, P, t[:0], w[:0], a[:0]), {}, CoverageError),
+        ((s0, P, t, w[:-1], a), {}, ValueError),
+    ]
+    for args, kw, exc in cases:
+        msgs = []
+        for prop in (ref, fast):
+            with pytest.raises(exc) as info:
+                prop.propagate(*args, **kw)
+            msgs.append(str(info.value))
+        assert msgs[0] == msgs[1], msgs
+    for prop in (ref, fast):  # predict_pose raises the same
+        with pytest.raises(TimestampError, match="earlier than sample 5"):
+            prop.predict_pose(s0, tb, w, a, t_end)
+
+
+@pytest.mark.parametrize("policy", ["warn", "error", "ignore"])
+def test_single_call_gaps(policy, caplog):
+    from eskf.errors import TimestampError
+
+    frame, s0, P, t, w, a, t_end = _vio_inputs(3, n=20)
+    keep = np.r_[0:6, 9:12, 15:20]  # two gaps, the second the longest
+    t, w, a = t[keep], w[keep], a[keep]
+    out = {}
+    for backend in ("reference", "numba"):
+        prop = Propagator(frame, NOISE, gap_threshold=0.012, gap_policy=policy, backend=backend)
+        caplog.clear()
+        if policy == "error":
+            with pytest.raises(TimestampError) as info:
+                prop.propagate(s0, P, t, w, a, t_end=t[-3])
+            out[backend] = str(info.value)
+            with pytest.raises(TimestampError):
+                prop.predict_pose(s0, t, w, a, t[-3])
+        else:
+            res = prop.propagate(s0, P, t, w, a, t_end=t[-3])
+            out[backend] = (res.n_gaps, res.max_dt, [r.getMessage() for r in caplog.records])
+    assert out["reference"] == out["numba"]
+    if policy == "warn":
+        assert out["numba"][0] == 2 and len(out["numba"][2]) == 1 and "2 IMU gap(s)" in out["numba"][2][0]
+
+
+def test_single_call_non_psd_health(caplog):
+    frame, s0, P, t, w, a, t_end = _vio_inputs(3)
+    P = P.copy()
+    P[12, 12] = -1e-2  # a negative variance: not PSD
+    res = {}
+    for backend in ("reference", "numba"):
+        caplog.clear()
+        r = Propagator(frame, NOISE, backend=backend).propagate(s0, P, t, w, a, t_end=t_end)
+        res[backend] = (r.health, [x.getMessage() for x in caplog.records])
+    (hr, mr), (hf, mf) = res["reference"], res["numba"]
+    assert not hf.psd and not hf.ok and hf.negative_diagonal == hr.negative_diagonal == (12,)
+    assert abs(hf.min_eigenvalue - hr.min_eigenvalue) <= 1e-9 * abs(hr.min_eigenvalue)
+    assert len(mf) == len(mr) == 1 and mf[0].split(":")[0] == mr[0].split(":")[0]
+    # NaN in P: reported as before
+    P[0, 0] = np.nan
+    hs = [Propagator(frame, NOISE, backend=b).propagate(s0, P, t, w, a, t_end=t_end).health
+          for b in ("reference", "numba")]
+    assert not hs[1].psd and hs[0].negative_diagonal == hs[1].negative_diagonal
+
+
+def test_single_call_predict_pose_local():
+    frame, s0, P, t, w, a, t_end = _vio_inputs(0, n=40)
+    r = Propagator(frame, NOISE, backend="reference").predict_pose(s0, t, w, a, t_end)
+    prop = Propagator(frame, NOISE)
+    f = prop.predict_pose(s0, t, w, a, t_end)
+    assert np.abs(f.p - r.p).max() <= TOL * max(1.0, np.abs(r.p).max())
+    assert np.abs(f.q - r.q).max() <= TOL and np.abs(f.v - r.v).max() <= TOL * max(1.0, np.abs(r.v).max())
+    assert f.t == r.t and np.array_equal(f.bg, s0.bg)
+    # and equal to the propagated state (same compiled rk4 step)
+    g = prop.propagate(s0, P[:15, :15], t, w, a, t_end=t_end).state
+    assert np.abs(f.p - g.p).max() <= 1e-12 * max(1.0, np.abs(g.p).max())

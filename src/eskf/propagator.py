@@ -47,6 +47,7 @@ __all__ = [
 
 logger = logging.getLogger("eskf")
 
+_EMPTY1 = np.empty(0)
 _EMPTY2 = np.empty((0, 0))
 _EMPTY3 = np.empty((0, 0, 0))
 
@@ -216,6 +217,12 @@ def prepare_samples(t, omega_m, accel_m) -> PreparedSamples:
     return PreparedSamples(t, w, a, 0, np.arange(n))
 
 
+def _c(x: np.ndarray) -> np.ndarray:
+    """``x`` when C-contiguous and writable, else a C-contiguous copy (one compiled signature)."""
+    flags = x.flags
+    return x if flags.c_contiguous and flags.writeable else np.array(x, order="C")
+
+
 class Propagator:
     """IMU propagation of the nominal state and error covariance.
 
@@ -301,6 +308,8 @@ class Propagator:
         self._fast = None  # resolved lazily (numba is imported on first use only)
         self._prep = None
         self._model_id = None
+        self._call = False  # True: propagate runs as one compiled call (eskf._fast_call)
+        self._call_mod = None
 
     @property
     def stencil(self) -> tuple[int, int]:
@@ -453,6 +462,10 @@ class Propagator:
         if P.ndim != 2 or P.shape[0] != P.shape[1]:
             raise ValueError(f"P must be square, got shape {P.shape}")
         K = n_clones(P.shape[0])
+        if self._fast is None:
+            self._fast_params()
+        if self._call:
+            return self._propagate_call(state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit)
         tau, U0, Um, U1, n_used, n_dup, n_gaps, max_dt = self._prepare(
             state.t, t_end, t, omega_m, accel_m, extrapolation_limit
         )
@@ -499,6 +512,89 @@ class Propagator:
             history=history,
         )
 
+    def _call_inputs(self, state, t, omega_m, accel_m, t_end, extrapolation_limit):
+        """Arrays for :mod:`eskf._fast_call`: ``(t, w, a, x, fpar, t0)`` (C-contiguous, writable)."""
+        t = _c(np.asarray(t, dtype=float).reshape(-1))
+        w = _c(np.asarray(omega_m, dtype=float))
+        a = _c(np.asarray(accel_m, dtype=float))
+        n = t.shape[0]
+        if w.shape != (n, 3) or a.shape != (n, 3):
+            raise ValueError(
+                f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
+            )
+        t0 = float(state.t)
+        fpar = self._fpar.copy()
+        fpar[0] = t0
+        fpar[1] = (float(t[-1]) if n else t0) if t_end is None else float(t_end)
+        if extrapolation_limit is not None:
+            fpar[2] = float(extrapolation_limit)
+        x = np.concatenate((state.q, state.bg, state.v, state.ba, state.p)).astype(float, copy=False)
+        return t, w, a, x, fpar, t0
+
+    def _call_failed(self, out, t, w, a, t0, t_end, extrapolation_limit):
+        """Raise the error of a failed compiled call (the reference functions word it)."""
+        status = int(out[0])
+        if status == self._call_mod.GAP_ERROR:
+            self._report_gaps(out[10:12], int(out[4]), 0)
+        else:
+            samples = prepare_samples(t, w, a)
+            self.nodes(t0, t_end, samples, extrapolation_limit)
+        raise AssertionError(f"compiled preparation disagrees with the reference (status {status})")
+
+    def _propagate_call(self, state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit):
+        """:meth:`propagate` in one compiled call (:func:`eskf._fast_call.propagate_call`)."""
+        t, w, a, x, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
+        mod = self._call_mod
+        out = np.zeros(mod.N_OUT)
+        if return_history:
+            ipar = self._ipar.copy()
+            ipar[3] = 2 if return_history == "full" else 1
+            m = t.shape[0] + 2
+            hist = (np.empty(m), np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, IMU_DIM)),
+                    np.empty((m, IMU_DIM, IMU_DIM)) if ipar[3] == 2 else _EMPTY3)
+        else:
+            ipar = self._ipar
+            hist = (_EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
+        P_out = mod.propagate_call(t, w, a, x, _c(P), fpar, ipar, out, *hist)
+        status, _, n_dup, n_used, n_gaps, _, chol_ok, M, max_dt, asym = out[:10].tolist()
+        if status:
+            self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
+        if n_gaps:
+            self._report_gaps(out[10:12], int(n_gaps), 0)
+        t_end = fpar[1]
+        if chol_ok:
+            health = CovarianceHealth(True, float("nan"), asym, ())
+        else:
+            health = check_covariance(
+                P_out[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
+                where=f"after propagation to t={t_end!r} s", exact=True,
+            )
+        o = mod.O_X
+        new_state = NominalState._trusted(out[o:o + 4], out[o + 4:o + 7], out[o + 7:o + 10], out[o + 10:o + 13],
+                                          out[o + 13:o + 16], t_end)
+        history = None
+        if return_history:
+            M = int(M)
+            htau, hq, hv, hp, hPd, hP = (h[:M] for h in hist)
+            history = PropagationHistory(
+                t=htau, q=hq, bg=np.broadcast_to(state.bg, (M, 3)).copy(), v=hv,
+                ba=np.broadcast_to(state.ba, (M, 3)).copy(), p=hp, P_diag=hPd,
+                P=hP if ipar[3] == 2 else None,
+            )
+        return PropagationResult(
+            state=new_state,
+            P=P_out,
+            Phi=out[mod.O_PHI:mod.O_QD].reshape(IMU_DIM, IMU_DIM),
+            Qd=out[mod.O_QD:mod.N_OUT].reshape(IMU_DIM, IMU_DIM),
+            n_samples_used=int(n_used),
+            n_steps=int(M) - 1,
+            n_duplicates=int(n_dup),
+            n_gaps=int(n_gaps),
+            max_dt=max_dt,
+            health=health,
+            history=history,
+        )
+
     def _fast_params(self):
         """The kernel's static arguments, or ``False`` when the reference loop must run."""
         if self._fast is None:
@@ -520,13 +616,34 @@ class Propagator:
                 phi_order = 0 if self.phi == "expm" else int(self.phi[6:])
                 self._prep = _fast_prep
                 self._model_id = _fast_prep.MODEL_IDS[self.sample_model]
+                qc = np.ascontiguousarray(np.diag(self._Qc), dtype=float)
+                method = _fast.INTEGRATOR_IDS[self.integrator]
                 self._fast = (
-                    _fast,
-                    np.ascontiguousarray(np.diag(self._Qc), dtype=float),
-                    wG, rot, gmode, gvec, gpar,
-                    _fast.INTEGRATOR_IDS[self.integrator], self.sample_model == "hold", phi_order,
+                    _fast, qc, wG, rot, gmode, gvec, gpar, method, self.sample_model == "hold", phi_order,
                 )
+                self._setup_call(qc, wG, rot, gmode, gvec, gpar, method, phi_order)
         return self._fast
+
+    def _setup_call(self, qc, wG, rot, gmode, gvec, gpar, method, phi_order):
+        """Packed parameters of :mod:`eskf._fast_call` (one compiled call per propagation)."""
+        from . import _fast_call
+
+        local = not rot and gmode == 0
+        fpar = np.zeros(_fast_call.N_FPAR)
+        fpar[2] = self.extrapolation_limit
+        fpar[3] = np.inf if self.gap_threshold is None else float(self.gap_threshold)
+        fpar[4:16] = qc
+        fpar[16:19] = wG
+        fpar[19:22] = gvec
+        fpar[22:25] = gpar
+        self._fpar = fpar
+        self._ipar = np.array(
+            [self._model_id, method, self.sample_model == "hold", 0, self.gap_policy == "error", local, rot, gmode],
+            dtype=np.int64,
+        )
+        self._call_mod = _fast_call  # predict_pose: any supported frame
+        # propagate as one call: the closed-form kernel's cases (see _fast.run_kernel)
+        self._call = bool(local and phi_order == 0 and qc[0] == qc[1] == qc[2] and qc[3] == qc[4] == qc[5])
 
     def _run(self, state, P_ii, tau, U0, Um, U1, record):
         """One batch: the compiled kernel when available (see ``backend``), else :meth:`_run_reference`."""
@@ -617,6 +734,19 @@ class Propagator:
         nothing is stored, so a filter's state is unchanged. ``extrapolation_limit`` overrides the
         propagator's limit [s] for this call.
         """
+        if self._fast is None:
+            self._fast_params()
+        if self._call_mod is not None:
+            t, w, a, x, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_target, extrapolation_limit)
+            out = np.zeros(self._call_mod.N_OUT)
+            self._call_mod.predict_call(t, w, a, x, fpar, self._ipar, out)
+            if out[0]:
+                self._call_failed(out, t, w, a, t0, t_target, extrapolation_limit)
+            if out[4]:
+                self._report_gaps(out[10:12], int(out[4]), 0)
+            o = self._call_mod.O_X
+            return NominalState._trusted(out[o:o + 4], out[o + 4:o + 7], out[o + 7:o + 10], out[o + 10:o + 13],
+                                         out[o + 13:o + 16], fpar[1])
         tau, U0, Um, U1, *_ = self._prepare(state.t, t_target, t, omega_m, accel_m, extrapolation_limit)
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)

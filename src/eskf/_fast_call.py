@@ -1,0 +1,221 @@
+"""One compiled call per propagation: preparation, closed-form kernel, clones, health (numba).
+
+:meth:`eskf.propagator.Propagator.propagate` spends most of a short (VIO, ~10 samples) call in
+Python and numba argument handling, not in the kernel (~0.7 µs per sample). :func:`propagate_call`
+does the whole compiled part of a call in one dispatch (returning one array): validation and nodes
+(:func:`eskf._fast_prep.prepare_nodes`), the closed-form local kernel
+(:func:`eskf._fast._run_local`), ``Φ_acc``, ``Qd_acc``, the IMU–clone cross-covariance written into a
+new ``P`` and a Cholesky factorisation of the final IMU block (the health check; the numpy
+eigenvalue check runs only when it fails). :func:`predict_call` is the same for
+:meth:`~eskf.propagator.Propagator.predict_pose` (nominal state only).
+
+The callees are called with exactly the argument types the Python dispatcher
+(:func:`eskf._fast.run_kernel`) gives them, so each has one compiled specialisation (compiled or
+loaded from the cache once, shared by both entry points).
+
+Packed arguments (built by the propagator):
+
+``fpar`` (25,) float64
+    ``[t0, t_end, extrapolation limit, gap threshold (inf: none), diag(Qc) (12), omega_G (3),
+    gravity vector (3), gravity parameters (3)]``.
+``ipar`` (8,) int64
+    ``[sample model id, integrator id, hold, record (0/1/2), gap policy is "error", local,
+    rotating, gravity mode]`` (the last three for :func:`predict_call`; ``local``: non-rotating
+    frame with constant gravity).
+``x`` (16,) float64
+    ``[q (4), bg, v, ba, p]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._fast import _FM, _rk4_local, _run_local, _step
+from ._fast_prep import OK, prepare_nodes
+
+__all__ = ["propagate_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_QD"]
+
+GAP_ERROR = 100  # status: gaps found with gap_policy="error" (the kernel did not run)
+N_FPAR = 25
+# ``out`` (N_OUT,) float64, filled by the calls:
+# [0:8]  status, index, n_dup, n_used, n_gaps, i_longest_gap, cholesky_ok, M (nodes)
+# [8:12] max_dt, asymmetry of the final IMU block, start and end time of the longest gap
+# [12:28] x at t_end, [28:253] Φ_acc (15×15, C order), [253:478] Qd_acc
+O_X, O_PHI, O_QD, N_OUT = 12, 28, 253, 478
+
+
+@njit(cache=True, fastmath=_FM)
+def _cholesky_ok(A, L):
+    """True when the Cholesky factorisation of the symmetric ``A`` (n×n) succeeds (``A`` is PD)."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:  # also NaN
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    return True
+
+
+@njit(cache=True, fastmath=_FM)
+def _new_P(P, Pii, Phi):
+    """``P`` with the IMU block replaced and the cross blocks ``Φ P_IC`` (+ transposes), a new array."""
+    n = P.shape[0]
+    P_out = np.empty((n, n))
+    for i in range(15):  # row views: the inner loops vectorise (~3x faster than 2-d indexing)
+        o = P_out[i]
+        for j in range(15):
+            o[j] = Pii[i, j]
+        for j in range(15, n):
+            o[j] = 0.0
+        for k in range(15):
+            f = Phi[i, k]
+            r = P[k]
+            for j in range(15, n):
+                o[j] += f * r[j]
+    for i in range(15, n):
+        o = P_out[i]
+        r = P[i]
+        for j in range(15):
+            o[j] = P_out[j, i]
+        for j in range(15, n):
+            o[j] = r[j]
+    return P_out
+
+
+@njit(cache=True)
+def _prepare(t, w, a, fpar, model, gap, out):
+    """:func:`prepare_nodes` (same argument types as from Python); status etc. into ``out``."""
+    oi = np.zeros(6, dtype=np.int64)
+    of = np.zeros(1)
+    tau, U0, Um, U1 = prepare_nodes(t, w, a, fpar[0], fpar[1], model, fpar[2], gap, oi, of)
+    for i in range(6):
+        out[i] = oi[i]
+    out[7] = tau.shape[0]
+    out[8] = of[0]
+    if oi[4] > 0:
+        out[10] = tau[oi[5]]
+        out[11] = tau[oi[5] + 1]
+    return tau, U0, Um, U1, oi[0] == OK
+
+
+@njit(cache=True, fastmath=_FM)
+def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
+    """The compiled part of one local-frame propagation; returns ``P_out`` (n×n, a new array).
+
+    Fills ``out`` (see ``N_OUT``). ``record`` (``ipar[3]``) 1 or 2: the nodes, states, diag(P) and
+    (2) the IMU blocks go into the first M rows of ``htau (≥M,)``, ``hq (≥M, 4)``, ``hv``, ``hp
+    (≥M, 3)``, ``hPd (≥M, 15)``, ``hP (≥M, 15, 15)``. On a non-OK status ``P_out`` is empty.
+    """
+    model = ipar[0]
+    method = ipar[1]
+    hold = ipar[2] != 0
+    record = ipar[3]
+    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, model, fpar[3], out)
+    if ok and out[4] > 0 and ipar[4] != 0:
+        out[0] = GAP_ERROR
+        ok = False
+    if not ok:
+        return np.empty((0, 0))
+    M = tau.shape[0]
+    if record:
+        for k in range(M):
+            htau[k] = tau[k]
+    q = x[0:4].copy()
+    bg = x[4:7].copy()
+    v = x[7:10].copy()
+    ba = x[10:13].copy()
+    p = x[13:16].copy()
+    qc = fpar[4:16].copy()
+    wG = fpar[16:19].copy()
+    gvec = fpar[19:22].copy()
+    gpar = fpar[22:25].copy()
+    P0 = np.empty((15, 15))
+    for i in range(15):
+        for j in range(15):
+            P0[i, j] = P[i, j]
+    Pii = P0.copy()
+    Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba, Pii, qc, wG, gvec, gpar, method, hold,
+                     record, hq, hv, hp, hPd, hP)
+    for i in range(4):
+        out[O_X + i] = q[i]
+    for i in range(3):
+        out[O_X + 4 + i] = x[4 + i]
+        out[O_X + 7 + i] = v[i]
+        out[O_X + 10 + i] = x[10 + i]
+        out[O_X + 13 + i] = p[i]
+    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised
+    T = np.zeros((15, 15))
+    for i in range(15):
+        for k in range(15):
+            f = Phi[i, k]
+            for j in range(15):
+                T[i, j] += f * P0[k, j]
+    Qd = np.empty((15, 15))
+    for i in range(15):
+        for j in range(15):
+            s = 0.0
+            for k in range(15):
+                s += T[i, k] * Phi[j, k]
+            Qd[i, j] = Pii[i, j] - s
+    for i in range(15):
+        for j in range(15):
+            out[O_PHI + 15 * i + j] = Phi[i, j]
+            out[O_QD + 15 * i + j] = 0.5 * (Qd[i, j] + Qd[j, i])
+    P_out = _new_P(P, Pii, Phi)
+    # health: asymmetry and a Cholesky factorisation of the IMU block
+    asym = 0.0
+    for i in range(15):
+        for j in range(15):
+            d = abs(Pii[i, j] - Pii[j, i])
+            if d > asym:
+                asym = d
+    out[9] = asym
+    L = np.zeros((15, 15))
+    out[6] = 1.0 if _cholesky_ok(Pii, L) else 0.0
+    return P_out
+
+
+@njit(cache=True, fastmath=_FM)
+def predict_call(t, w, a, x, fpar, ipar, out):
+    """Nominal state only, into ``out[O_X:O_X + 16]`` (status etc. as :func:`propagate_call`)."""
+    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], out)
+    if ok and out[4] > 0 and ipar[4] != 0:
+        out[0] = GAP_ERROR
+        ok = False
+    if not ok:
+        return
+    q = x[0:4].copy()
+    bg = x[4:7].copy()
+    v = x[7:10].copy()
+    ba = x[10:13].copy()
+    p = x[13:16].copy()
+    wG = fpar[16:19].copy()
+    gvec = fpar[19:22].copy()
+    gpar = fpar[22:25].copy()
+    method = ipar[1]
+    local = ipar[5] != 0
+    rotating = ipar[6] != 0
+    gmode = ipar[7]
+    wk = np.zeros((16, 4))
+    for k in range(tau.shape[0] - 1):
+        if local and method == 3:
+            _rk4_local(q, v, p, bg, ba, U0[k], Um[k], U1[k], tau[k + 1] - tau[k], gvec)
+        else:
+            _step(q, v, p, bg, ba, U0[k], Um[k], U1[k], tau[k + 1] - tau[k], method, wG, rotating,
+                  gmode, gvec, gpar, wk)
+    for i in range(16):
+        out[O_X + i] = x[i]
+    for i in range(4):
+        out[O_X + i] = q[i]
+    for i in range(3):
+        out[O_X + 7 + i] = v[i]
+        out[O_X + 13 + i] = p[i]
