@@ -217,3 +217,51 @@ def check_unit(unit: str, allowed, what: str, file=None) -> str:
             file=file,
         )
     return unit
+
+
+def iter_numeric_rows(path, n_fields: int, time_unit: str, expected: str, what: str, split=None):
+    """Yield ``(line, t_ns, floats)`` per data row of a small numeric text file (init/pose files).
+
+    Blank lines and ``#`` comments are skipped; the first field is a time stamp parsed exactly
+    (:func:`parse_time_ns` in ``time_unit``), the other ``n_fields - 1`` are floats. The first
+    malformed row raises :class:`~eskf.errors.InputError` naming file, line and column.
+
+    Parameters
+    ----------
+    split : callable, optional
+        Splits a stripped line into fields (default: on commas).
+    expected : str
+        The field list for the message, e.g. ``"t, p, q wxyz, v, b_w, b_a"``.
+    what : str
+        What the file should be, for the missing-file message.
+    """
+    from eskf.errors import InputError
+
+    split = split or (lambda s: s.split(","))
+    try:
+        fh = open(path, encoding="utf-8", errors="replace", newline=None)
+    except FileNotFoundError:
+        raise InputError(f"file not found; expected {what}", file=path) from None
+    with fh:
+        for lineno, text in enumerate(fh, start=1):
+            text = text.strip()
+            if not text or text.startswith("#"):
+                continue
+            fields = split(text)
+            if len(fields) != n_fields:
+                raise InputError(
+                    f"row has {len(fields)} fields; expected {n_fields} ({expected})", file=path, line=lineno
+                )
+            try:
+                t = parse_time_ns(fields[0], time_unit)
+            except ValueError as exc:
+                raise InputError(str(exc), file=path, line=lineno, column=1) from None
+            vals = []
+            for c in range(1, n_fields):
+                try:
+                    vals.append(float(fields[c]))
+                except ValueError:
+                    raise InputError(
+                        f"expected a number, got {fields[c].strip()[:40]!r}", file=path, line=lineno, column=c + 1
+                    ) from None
+            yield lineno, t, vals

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eskf.errors import InputError
-from eskf.io._common import parse_time_ns
+from eskf.io._common import iter_numeric_rows
 from eskf.io._text import DelimitedImuStream
 
 __all__ = [
@@ -178,38 +178,9 @@ def iter_euroc_state_rows(path):
     """Yield ``(line, t_ns, 16 floats)`` per data row of a EuRoC state CSV, raising
     :class:`InputError` at the first malformed row (the checks of :func:`read_euroc_state`
     that need one row only)."""
-    try:
-        fh = open(path, encoding="utf-8", errors="replace", newline=None)
-    except FileNotFoundError:
-        raise InputError("file not found; expected a EuRoC ground-truth state CSV", file=path) from None
-    with fh:
-        for lineno, text in enumerate(fh, start=1):
-            text = text.strip()
-            if not text or text.startswith("#"):
-                continue
-            fields = text.split(",")
-            if len(fields) != 17:
-                raise InputError(
-                    f"row has {len(fields)} fields; expected 17 (t, p, q wxyz, v, b_w, b_a)",
-                    file=path,
-                    line=lineno,
-                )
-            try:
-                t = parse_time_ns(fields[0], "ns")
-            except ValueError as exc:
-                raise InputError(str(exc), file=path, line=lineno, column=1) from None
-            vals = []
-            for c in range(1, 17):
-                try:
-                    vals.append(float(fields[c]))
-                except ValueError:
-                    raise InputError(
-                        f"expected a number, got {fields[c].strip()[:40]!r}",
-                        file=path,
-                        line=lineno,
-                        column=c + 1,
-                    ) from None
-            yield lineno, t, vals
+    return iter_numeric_rows(
+        path, 17, "ns", "t, p, q wxyz, v, b_w, b_a", "a EuRoC ground-truth state CSV"
+    )
 
 
 def euroc_state_from_rows(path, t_list, v_list, l_list) -> StateTrajectory:

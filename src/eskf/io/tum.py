@@ -13,7 +13,7 @@ import os
 import numpy as np
 
 from eskf.errors import InputError
-from eskf.io._common import ns_to_seconds_str, parse_time_ns
+from eskf.io._common import iter_numeric_rows, ns_to_seconds_str
 from eskf.io.euroc import StateTrajectory
 
 __all__ = ["read_tum", "format_tum_rows", "TUM_HEADER"]
@@ -53,35 +53,10 @@ def read_tum(path) -> StateTrajectory:
 def iter_tum_rows(path):
     """Yield ``(line, t_ns, 7 floats)`` per pose row, raising :class:`InputError` at the first
     malformed row (the checks of :func:`read_tum` that need one row only)."""
-    try:
-        fh = open(path, encoding="utf-8", errors="replace")
-    except FileNotFoundError:
-        raise InputError("file not found; expected a TUM pose file", file=path) from None
-    with fh:
-        for lineno, text in enumerate(fh, start=1):
-            text = text.strip()
-            if not text or text.startswith("#"):
-                continue
-            fields = text.replace(",", " ").split()
-            if len(fields) != 8:
-                raise InputError(
-                    f"row has {len(fields)} fields; expected 8 (timestamp tx ty tz qx qy qz qw)",
-                    file=path,
-                    line=lineno,
-                )
-            try:
-                t = parse_time_ns(fields[0], "s")
-            except ValueError as exc:
-                raise InputError(str(exc), file=path, line=lineno, column=1) from None
-            row = []
-            for c in range(1, 8):
-                try:
-                    row.append(float(fields[c]))
-                except ValueError:
-                    raise InputError(
-                        f"expected a number, got {fields[c][:40]!r}", file=path, line=lineno, column=c + 1
-                    ) from None
-            yield lineno, t, row
+    return iter_numeric_rows(
+        path, 8, "s", "timestamp tx ty tz qx qy qz qw", "a TUM pose file",
+        split=lambda s: s.replace(",", " ").split(),
+    )
 
 
 def tum_from_rows(path, t_list, v_list, l_list) -> StateTrajectory:
