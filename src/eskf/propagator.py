@@ -48,6 +48,7 @@ __all__ = [
 logger = logging.getLogger("eskf")
 
 _EMPTY1 = np.empty(0)
+_HEALTH_PD = CovarianceHealth(True, float("nan"), 0.0, ())
 _EMPTY2 = np.empty((0, 0))
 _EMPTY3 = np.empty((0, 0, 0))
 
@@ -514,7 +515,8 @@ class Propagator:
 
     def _call_inputs(self, state, t, omega_m, accel_m, t_end, extrapolation_limit):
         """Arrays for :mod:`eskf._fast_call`: ``(t, w, a, x, fpar, t0)`` (C-contiguous, writable)."""
-        t = _c(np.asarray(t, dtype=float).reshape(-1))
+        t = np.asarray(t, dtype=float)
+        t = _c(t if t.ndim == 1 else t.reshape(-1))
         w = _c(np.asarray(omega_m, dtype=float))
         a = _c(np.asarray(accel_m, dtype=float))
         n = t.shape[0]
@@ -528,7 +530,7 @@ class Propagator:
         fpar[1] = (float(t[-1]) if n else t0) if t_end is None else float(t_end)
         if extrapolation_limit is not None:
             fpar[2] = float(extrapolation_limit)
-        x = np.concatenate((state.q, state.bg, state.v, state.ba, state.p)).astype(float, copy=False)
+        x = np.concatenate((state.q, state.bg, state.v, state.ba, state.p), dtype=float)
         return t, w, a, x, fpar, t0
 
     def _call_failed(self, out, t, w, a, t0, t_end, extrapolation_limit):
@@ -547,11 +549,12 @@ class Propagator:
         mod = self._call_mod
         out = np.zeros(mod.N_OUT)
         if return_history:
+            rec = 2 if return_history == "full" else 1
             ipar = self._ipar.copy()
-            ipar[3] = 2 if return_history == "full" else 1
+            ipar[3] = rec
             m = t.shape[0] + 2
             hist = (np.empty(m), np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, IMU_DIM)),
-                    np.empty((m, IMU_DIM, IMU_DIM)) if ipar[3] == 2 else _EMPTY3)
+                    np.empty((m, IMU_DIM, IMU_DIM)) if rec == 2 else _EMPTY3)
         else:
             ipar = self._ipar
             hist = (_EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
@@ -562,8 +565,8 @@ class Propagator:
         if n_gaps:
             self._report_gaps(out[10:12], int(n_gaps), 0)
         t_end = fpar[1]
-        if chol_ok:
-            health = CovarianceHealth(True, float("nan"), asym, ())
+        if chol_ok:  # positive definite (CovarianceHealth is immutable: one instance for the usual case)
+            health = _HEALTH_PD if asym == 0.0 else CovarianceHealth(True, float("nan"), asym, ())
         else:
             health = check_covariance(
                 P_out[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
@@ -579,7 +582,7 @@ class Propagator:
             history = PropagationHistory(
                 t=htau, q=hq, bg=np.broadcast_to(state.bg, (M, 3)).copy(), v=hv,
                 ba=np.broadcast_to(state.ba, (M, 3)).copy(), p=hp, P_diag=hPd,
-                P=hP if ipar[3] == 2 else None,
+                P=hP if rec == 2 else None,
             )
         return PropagationResult(
             state=new_state,

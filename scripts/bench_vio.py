@@ -1,0 +1,95 @@
+"""VIO benchmark: one camera interval with eskf (0 and 30 clones) against GTSAM.
+
+Usage::
+
+    python scripts/bench_vio.py [--repeat N] [--calls N]
+
+The VIO case of ``scripts/benchmark.py`` on its own (same stream, states, P and GTSAM setup, which
+are imported from it): the state at a sample of the simulated 200 Hz figure-eight, the camera 10
+samples later + 2.5 ms (between samples, so the end is interpolated), the samples around the
+interval passed (the cubic's stencil), P with 30 clones (195×195) or none (15×15); GTSAM integrates
+the same 10 samples (``PreintegratedCombinedMeasurements.integrateMeasurement``) and predicts.
+Contenders alternate inside every repeat; medians of the per-call times over the repeats and the
+ratios from the same run are printed, plus the cold (first call in the process: numba import and
+cache load, or compile) time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmark import NOISE, gtsam, gtsam_params, gtsam_run, simulated  # noqa: E402
+
+from eskf import LocalFrame, Propagator  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=15, help="interleaved repeats (>= 5)")
+    ap.add_argument("--calls", type=int, default=300, help="camera intervals per repeat")
+    args = ap.parse_args(argv)
+    R = max(args.repeat, 5)
+    K = 30
+    P0 = np.diag(np.r_[np.full(3, 1e-6), np.full(3, 1e-8), np.full(3, 1e-4), np.full(3, 1e-6), np.full(3, 1e-6)])
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((15 + 6 * K, 15 + 6 * K)) * 1e-3
+    Pbig = A @ A.T + np.eye(15 + 6 * K) * 1e-6
+    Pbig[:15, :15] += P0
+    P15 = Pbig[:15, :15].copy()
+    traj, rec = simulated(60.0)
+    prop = Propagator(LocalFrame(), NOISE)
+    starts = [int(s) for s in 400 + 10 * np.arange(args.calls)]
+    states = {s: traj.state_at(rec.t[s]) for s in starts}
+    params = gtsam_params() if gtsam is not None else None
+
+    def vio_eskf(Pm):
+        for s in starts:
+            sl = slice(s - 1, s + 13)
+            prop.propagate(states[s], Pm, rec.t[sl], rec.omega_m[sl], rec.accel_m[sl], t_end=rec.t[s + 10] + 0.0025)
+
+    def vio_gtsam():
+        for s in starts:
+            sl = slice(s, s + 11)
+            gtsam_run(params, states[s], rec.t[sl], rec.omega_m[sl], rec.accel_m[sl], n=10)
+
+    t0 = time.perf_counter()
+    s = starts[0]
+    prop.propagate(states[s], Pbig, rec.t[s - 1:s + 13], rec.omega_m[s - 1:s + 13], rec.accel_m[s - 1:s + 13],
+                   t_end=rec.t[s + 10] + 0.0025)
+    t_first = time.perf_counter() - t0
+    contenders = {"eskf30": lambda: vio_eskf(Pbig), "eskf0": lambda: vio_eskf(P15)}
+    if gtsam is not None:
+        contenders["gtsam"] = vio_gtsam
+    else:
+        print("GTSAM not installed (pip install gtsam==4.3.0): GTSAM skipped")
+    for f in contenders.values():  # warm-up
+        f()
+    T = {k: [] for k in contenders}
+    for _ in range(R):
+        for k, f in contenders.items():
+            t0 = time.perf_counter()
+            f()
+            T[k].append((time.perf_counter() - t0) / len(starts) * 1e6)
+    med = {k: statistics.median(v) for k, v in T.items()}
+    print(f"first propagation in this process (numba import + cache load or compile): {t_first:.2f} s")
+    print(f"medians of {R} interleaved repeats x {len(starts)} camera intervals [µs per interval]")
+    g = med.get("gtsam")
+    labels = {"eskf30": "eskf, 30 clones (P 195x195)", "eskf0": "eskf, no clones (P 15x15)",
+              "gtsam": "GTSAM 10 x integrateMeasurement + predict"}
+    for k, v in med.items():
+        spread = f"[{min(T[k]):.1f} .. {max(T[k]):.1f}]"
+        ratio = "" if g is None else f"  GTSAM/this = {g / v:.2f}"
+        print(f"  {labels[k]:45s} {v:7.1f} {spread}{ratio}")
+    print(f"  30 clones / no clones: {med['eskf30'] / med['eskf0']:.2f}")
+    return med
+
+
+if __name__ == "__main__":
+    main()
