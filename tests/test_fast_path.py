@@ -410,3 +410,44 @@ def test_single_call_predict_pose_local():
     # and equal to the propagated state (same compiled rk4 step)
     g = prop.propagate(s0, P[:15, :15], t, w, a, t_end=t_end).state
     assert np.abs(f.p - g.p).max() <= 1e-12 * max(1.0, np.abs(g.p).max())
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [{"sample_model": "linear"}, {"sample_model": "hold"}, {"integrator": "euler"}, {"integrator": "midpoint"},
+     {"integrator": "trapezoid"}, {"extrapolation_limit": 0.02}],
+)
+def test_single_call_options(kw):
+    frame, s0, P, t, w, a, t_end = _vio_inputs(2, n=15)
+    if "extrapolation_limit" in kw:
+        t_end = t[-1] + 0.01
+    fast = Propagator(frame, NOISE, **kw)
+    f = fast.propagate(s0, P, t, w, a, t_end=t_end, return_history="diag")
+    assert fast._call is True
+    _same_result(Propagator(frame, NOISE, backend="reference", **kw).propagate(s0, P, t, w, a, t_end=t_end), f)
+
+
+def test_single_call_short_calls_and_one_signature():
+    from eskf import _fast_call
+
+    frame, s0, P, t, w, a, _ = _vio_inputs(2, n=15)
+    s0 = s0.replace(t=float(t[3]))
+    fast, ref = Propagator(frame, NOISE), Propagator(frame, NOISE, backend="reference")
+    cases = [
+        ((s0, P, t, w, a), {"t_end": s0.t}),  # no interval: Φ = I, Qd = 0
+        ((s0, P, t[2:5], w[2:5], a[2:5]), {"t_end": t[4]}),  # three samples: linear
+        ((s0, P, t[3:4], w[3:4], a[3:4]), {"t_end": t[3] + 0.005, "extrapolation_limit": 0.01}),  # one sample
+    ]
+    for args, kw in cases:
+        f, r = fast.propagate(*args, **kw), ref.propagate(*args, **kw)
+        _same_result(r, f)
+    assert np.array_equal(fast.propagate(*cases[0][0], **cases[0][1]).Phi, np.eye(15))
+    # read-only and non-contiguous inputs are copied: one compiled signature
+    Pr, tr = P.copy(), t.copy()
+    Pr.setflags(write=False)
+    tr.setflags(write=False)
+    fast.propagate(s0, Pr, tr, w, a)
+    fast.propagate(s0, P[:15, :15], t, w[:, :], a, return_history="full")
+    fast.predict_pose(s0, tr, w, a, t[-1])
+    assert len(_fast_call.propagate_call.signatures) == 1
+    assert len(_fast_call.predict_call.signatures) == 1

@@ -260,7 +260,11 @@ class Propagator:
         missing or the options are not supported by the kernel). ``"auto"``: the kernel when numba
         is importable and the options are supported (integrators euler/midpoint/trapezoid/rk4,
         ``discretization="van_loan"`` with any ``phi``, constant or WGS-84 gravity, diagonal
-        ``Qc``), else the reference. numba is imported on the first propagation, not by
+        ``Qc``), else the reference. With the closed-form kernel's options (non-rotating frame,
+        constant gravity, ``phi="expm"``, isotropic gyro densities: the defaults) a whole call —
+        validation, nodes, kernel, clone cross-covariances, ``Φ``/``Qd`` and a Cholesky health
+        check — is one compiled call (:mod:`eskf._fast_call`); the eigenvalues are computed (numpy)
+        only when the Cholesky factorisation fails. numba is imported on the first propagation, not by
         ``import eskf``; its compiled code is cached on disk (``NUMBA_CACHE_DIR``).
     """
 
@@ -754,15 +758,7 @@ class Propagator:
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)
         p = np.array(state.p, dtype=float)
-        fast = self._fast_params()
-        if fast is not False:
-            mod, _, wG, rot, gmode, gvec, gpar, method = fast[:8]
-            mod.predict_kernel(
-                tau, U0, Um, U1, q, v, p, np.array(state.bg, dtype=float),
-                np.array(state.ba, dtype=float), wG, rot, gmode, gvec, gpar, method,
-            )
-            return NominalState._trusted(q, np.array(state.bg), v, np.array(state.ba), p, tau[-1])
-        for k in range(tau.shape[0] - 1):
+        for k in range(tau.shape[0] - 1):  # reference (the compiled path returned above)
             u0, um, u1 = U0[k], Um[k], U1[k]
             q, v, p = integrate_step(
                 self.frame, q, v, p, state.bg, state.ba, u0[:3], u0[3:], um[:3], um[3:], u1[:3], u1[3:],
