@@ -70,17 +70,16 @@ def _new_P(P, Pii, Phi):
     """``P`` with the IMU block replaced and the cross blocks ``Φ P_IC`` (+ transposes), a new array."""
     n = P.shape[0]
     P_out = np.empty((n, n))
-    for i in range(15):  # row views: the inner loops vectorise (~3x faster than 2-d indexing)
+    for i in range(15):  # row views; the k loop unrolls and the j loop vectorises (~5x 2-d +=)
         o = P_out[i]
+        f = Phi[i]
         for j in range(15):
             o[j] = Pii[i, j]
         for j in range(15, n):
-            o[j] = 0.0
-        for k in range(15):
-            f = Phi[i, k]
-            r = P[k]
-            for j in range(15, n):
-                o[j] += f * r[j]
+            s = 0.0
+            for k in range(15):
+                s += f[k] * P[k, j]
+            o[j] = s
     for i in range(15, n):
         o = P_out[i]
         r = P[i]
@@ -153,18 +152,22 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
         out[O_X + 10 + i] = x[10 + i]
         out[O_X + 13 + i] = p[i]
     # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised
-    T = np.zeros((15, 15))
+    T = np.empty((15, 15))
     for i in range(15):
-        for k in range(15):
-            f = Phi[i, k]
-            for j in range(15):
-                T[i, j] += f * P0[k, j]
-    Qd = np.empty((15, 15))
-    for i in range(15):
+        f = Phi[i]
         for j in range(15):
             s = 0.0
             for k in range(15):
-                s += T[i, k] * Phi[j, k]
+                s += f[k] * P0[k, j]
+            T[i, j] = s
+    Qd = np.empty((15, 15))
+    for i in range(15):
+        r = T[i]
+        for j in range(15):
+            f = Phi[j]
+            s = 0.0
+            for k in range(15):
+                s += r[k] * f[k]
             Qd[i, j] = Pii[i, j] - s
     for i in range(15):
         for j in range(15):
