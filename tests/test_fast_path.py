@@ -12,6 +12,7 @@ sub-step split beyond; whole propagations with P0 = 0, a large P0, |ω| up to ~6
 
 from __future__ import annotations
 
+import logging
 import subprocess
 import sys
 
@@ -354,9 +355,37 @@ def test_single_call_duplicates_and_errors():
             prop.predict_pose(s0, tb, w, a, t_end)
 
 
+class _Records(logging.Handler):
+    """Collects the "eskf" logger's records (independent of caplog and of the logger's propagation)."""
+
+    def __init__(self):
+        super().__init__(logging.DEBUG)
+        self.records = []
+
+    def emit(self, record):
+        self.records.append(record)
+
+    def clear(self):
+        self.records = []
+
+
+@pytest.fixture
+def eskf_log():
+    h = _Records()
+    log = logging.getLogger("eskf")
+    log.addHandler(h)
+    level = log.level
+    log.setLevel(logging.DEBUG)
+    yield h
+    log.removeHandler(h)
+    log.setLevel(level)
+
+
 @pytest.mark.parametrize("policy", ["warn", "error", "ignore"])
-def test_single_call_gaps(policy, caplog):
+def test_single_call_gaps(policy, eskf_log):
     from eskf.errors import TimestampError
+
+    caplog = eskf_log
 
     frame, s0, P, t, w, a, t_end = _vio_inputs(3, n=20)
     keep = np.r_[0:6, 9:12, 15:20]  # two gaps, the second the longest
@@ -379,7 +408,8 @@ def test_single_call_gaps(policy, caplog):
         assert out["numba"][0] == 2 and len(out["numba"][2]) == 1 and "2 IMU gap(s)" in out["numba"][2][0]
 
 
-def test_single_call_non_psd_health(caplog):
+def test_single_call_non_psd_health(eskf_log):
+    caplog = eskf_log
     frame, s0, P, t, w, a, t_end = _vio_inputs(3)
     P = P.copy()
     P[12, 12] = -1e-2  # a negative variance: not PSD
