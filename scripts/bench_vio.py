@@ -8,7 +8,10 @@ The VIO case of ``scripts/benchmark.py`` on its own (same stream, states, P and 
 are imported from it): the state at a sample of the simulated 200 Hz figure-eight, the camera 10
 samples later + 2.5 ms (between samples, so the end is interpolated), the samples around the
 interval passed (the cubic's stencil), P with 30 clones (195×195) or none (15×15); GTSAM integrates
-the same 10 samples (``PreintegratedCombinedMeasurements.integrateMeasurement``) and predicts.
+the same 10 samples (``PreintegratedCombinedMeasurements.integrateMeasurement``) and predicts —
+as ``benchmark.py`` (``gtsam_run``: the NavState built from the eskf state and ``np.diff`` of the
+stamps inside the call) and "lean" (NavState and intervals prepared outside the timing: GTSAM's own
+cost from Python).
 Contenders alternate inside every repeat; medians of the per-call times over the repeats and the
 ratios from the same run are printed, plus the cold (first call in the process: numba import and
 cache load, or compile) time.
@@ -59,6 +62,25 @@ def main(argv=None):
             sl = slice(s, s + 11)
             gtsam_run(params, states[s], rec.t[sl], rec.omega_m[sl], rec.accel_m[sl], n=10)
 
+    if gtsam is not None:  # GTSAM without the per-call setup: NavState and dt prepared outside the timing
+        from eskf.quaternion import quat_to_rot
+
+        lean_in = {}
+        for s in starts:
+            st = states[s]
+            ns = gtsam.NavState(gtsam.Rot3(quat_to_rot(st.q).T), gtsam.Point3(*st.p), np.asarray(st.v))
+            sl = slice(s, s + 11)
+            lean_in[s] = (ns, rec.accel_m[sl], rec.omega_m[sl], np.diff(rec.t[sl]))
+        bias = gtsam.imuBias.ConstantBias()
+
+    def vio_gtsam_lean():
+        for s in starts:
+            ns, acc, om, dt = lean_in[s]
+            pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
+            for k in range(10):
+                pim.integrateMeasurement(acc[k], om[k], dt[k])
+            pim.predict(ns, bias)
+
     t0 = time.perf_counter()
     s = starts[0]
     prop.propagate(states[s], Pbig, rec.t[s - 1:s + 13], rec.omega_m[s - 1:s + 13], rec.accel_m[s - 1:s + 13],
@@ -67,6 +89,7 @@ def main(argv=None):
     contenders = {"eskf30": lambda: vio_eskf(Pbig), "eskf0": lambda: vio_eskf(P15)}
     if gtsam is not None:
         contenders["gtsam"] = vio_gtsam
+        contenders["gtsam_lean"] = vio_gtsam_lean
     else:
         print("GTSAM not installed (pip install gtsam==4.3.0): GTSAM skipped")
     for f in contenders.values():  # warm-up
@@ -82,10 +105,12 @@ def main(argv=None):
     print(f"medians of {R} interleaved repeats x {len(starts)} camera intervals [µs per interval]")
     g = med.get("gtsam")
     labels = {"eskf30": "eskf, 30 clones (P 195x195)", "eskf0": "eskf, no clones (P 15x15)",
-              "gtsam": "GTSAM 10 x integrateMeasurement + predict"}
+              "gtsam": "GTSAM 10 x integrateMeasurement + predict",
+              "gtsam_lean": "GTSAM, NavState/dt prepared outside"}
+    gl = med.get("gtsam_lean")
     for k, v in med.items():
         spread = f"[{min(T[k]):.1f} .. {max(T[k]):.1f}]"
-        ratio = "" if g is None else f"  GTSAM/this = {g / v:.2f}"
+        ratio = "" if g is None else f"  GTSAM/this = {g / v:.2f}, GTSAM lean/this = {gl / v:.2f}"
         print(f"  {labels[k]:45s} {v:7.1f} {spread}{ratio}")
     print(f"  30 clones / no clones: {med['eskf30'] / med['eskf0']:.2f}")
     return med
