@@ -19,7 +19,8 @@ Streams: the simulated 200 Hz figure-eight (60 s; 1 h for eskf and GTSAM only, s
 ``--quick``) with its analytic truth (accuracy), and the EuRoC MH01 IMU stream
 (``/work/shared/data/euroc_mh01/imu0.csv``, skipped when absent). The VIO case: one camera interval
 (10 IMU samples, the camera time between samples) with 30 clones (195×195) and with none, against GTSAM
-integrating the same 10 samples and predicting. Also the import time of ``eskf`` vs numpy + scipy.linalg.
+integrating the same 10 samples and predicting (also "lean": the NavState and intervals prepared
+outside the timing, GTSAM's own cost without the per-call setup from Python). Also the import time of ``eskf`` vs numpy + scipy.linalg.
 
 The markdown table goes to stdout and to ``--out``. For benchmarks only, unset ``OPENBLAS_CORETYPE``
 and ``OPENBLAS_L2_SIZE`` if set (the BLAS kernel in use is printed).
@@ -294,7 +295,7 @@ def main(argv=None):
     calls = 100 if args.quick else 300
     starts = 400 + 10 * np.arange(calls)
     # one camera interval: state at a sample, camera 10 samples later + 2.5 ms (between samples)
-    VT = {"eskf30": [], "eskf0": [], "gtsam": []}
+    VT = {"eskf30": [], "eskf0": [], "gtsam": [], "gtsam_lean": []}
 
     vstates = {int(s): traj.state_at(rec_v.t[int(s)]) for s in starts}
 
@@ -312,6 +313,24 @@ def main(argv=None):
             sl = slice(s, s + 11)
             gtsam_run(params, stv, rec_v.t[sl], rec_v.omega_m[sl], rec_v.accel_m[sl], n=10)
 
+    if gtsam is not None:  # GTSAM's own cost: NavState and intervals prepared outside the timing
+        lean_in = {}
+        for s in starts:
+            s = int(s)
+            stv = vstates[s]
+            ns = gtsam.NavState(gtsam.Rot3(quat_to_rot(stv.q).T), gtsam.Point3(*stv.p), np.asarray(stv.v))
+            sl = slice(s, s + 11)
+            lean_in[s] = (ns, rec_v.accel_m[sl], rec_v.omega_m[sl], np.diff(rec_v.t[sl]))
+        lean_bias = gtsam.imuBias.ConstantBias()
+
+    def vio_gtsam_lean():
+        for s in starts:
+            ns, acc, om, dts = lean_in[int(s)]
+            pim = gtsam.PreintegratedCombinedMeasurements(params, lean_bias)
+            for k in range(10):
+                pim.integrateMeasurement(acc[k], om[k], dts[k])
+            pim.predict(ns, lean_bias)
+
     P15 = Pbig[:15, :15].copy()
     vio_eskf(Pbig)
     for _ in range(R):
@@ -322,6 +341,8 @@ def main(argv=None):
         if gtsam is not None:
             dt_, _ = timed(vio_gtsam)
             VT["gtsam"].append(dt_ / calls)
+            dt_, _ = timed(vio_gtsam_lean)
+            VT["gtsam_lean"].append(dt_ / calls)
     vio = {k: med(v) * 1e6 for k, v in VT.items() if v}
 
     # ----------------------------------------------------------------------- import time
@@ -347,7 +368,8 @@ def main(argv=None):
     lines.append("|---|---:|---:|")
     g = vio.get("gtsam")
     for key, label in (("eskf30", "eskf, 30 clones (P 195×195)"), ("eskf0", "eskf, no clones (P 15×15)"),
-                       ("gtsam", "GTSAM 10 × integrateMeasurement + predict")):
+                       ("gtsam", "GTSAM 10 × integrateMeasurement + predict"),
+                       ("gtsam_lean", "GTSAM, NavState and Δt prepared outside the timing")):
         if key in vio:
             lines.append(f"| {label} | {vio[key]:.1f} | {'' if g is None else f'{g / vio[key]:.2f}'} |")
     lines.append("")
