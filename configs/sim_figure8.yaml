@@ -1,6 +1,6 @@
 # The bundled simulated sample: a figure-eight (eskf.simulate.FigureEightTrajectory) sampled at
 # 200 Hz with ADIS16448-like noise (the EuRoC values). Generate and propagate it with:
-#   eskf simulate --config configs/sim_figure8.yaml --trajectory figure8 --duration 60 --seed 0 --out sim_figure8
+#   eskf simulate --config configs/sim_figure8.yaml --trajectory figure8 --duration 30 --seed 0 --out sim_figure8
 #   eskf propagate sim_figure8/imu0.csv --config configs/sim_figure8.yaml \
 #        --init sim_figure8/groundtruth.csv --out est.txt --covariance est_cov.npz
 imu:

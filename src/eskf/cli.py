@@ -496,14 +496,21 @@ def cmd_propagate(args) -> int:
         sig_p = np.sqrt(np.maximum(np.diag(P)[12:15], 0))
         sig_th = np.degrees(np.sqrt(np.maximum(np.diag(P)[0:3], 0)))
         skipped = summ.n_before + summ.n_after + counters.n_duplicates_dropped
+        if summ.n_after:
+            # reading stops at the end time: what follows in the file is neither counted nor checked
+            after = f"after end: reading stopped at the end time, {summ.n_after} read past it"
+            junk = "the rest of the file (and any trailing junk) not read"
+        else:
+            after = "after end 0"
+            junk = summarize_junk(stream.junk)
         lines = [
             f"eskf: {fmt} stream {stream.path}; initial state from {init_src}",
             f"eskf: wrote {writer.n_rows} {args.format} rows to {args.out}"
             + (f" and covariances to {args.covariance}" if args.covariance else "")
             + (f" and {args.rrd}" if args.rrd else ""),
             f"eskf: samples used {summ.n_used}, skipped {skipped} (before start {summ.n_before}, "
-            f"after end {summ.n_after}, duplicates {counters.n_duplicates_dropped}); "
-            f"{summarize_junk(stream.junk)}; gaps {counters.n_gaps + summ.n_gaps}",
+            f"{after}, duplicates {counters.n_duplicates_dropped}); "
+            f"{junk}; gaps {counters.n_gaps + summ.n_gaps}",
             f"eskf: span {_format_seconds(summ.t0_ns)} .. {_format_seconds(summ.t_end_ns)} s "
             f"({(summ.t_end_ns - summ.t0_ns) * 1e-9:.3f} s)",
             f"eskf: final 1-sigma position [{', '.join(f'{x:.4g}' for x in sig_p)}] m, "
@@ -513,7 +520,12 @@ def cmd_propagate(args) -> int:
             from eskf.io.initial_state import read_pose_or_state
 
             truth = read_pose_or_state(args.init, near_ns=summ.t_end_ns)  # streamed, bounded memory
-        if truth is not None and truth.p_G is not None:
+        if truth is not None and truth.p_G is not None and args.init_static is not None:
+            lines.append(
+                "eskf: final position error vs truth not computed: --init-static starts at p = 0 with "
+                "yaw 0, not in the truth's frame"
+            )
+        elif truth is not None and truth.p_G is not None:
             err = _final_error(truth, summ)
             if err is not None:
                 lines.append(f"eskf: final position error vs truth {err:.4g} m")

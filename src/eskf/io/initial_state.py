@@ -335,7 +335,8 @@ def static_alignment(
         raise InputError(
             f"segment is not static: gyroscope std {gs.max():.3g} rad/s on axis "
             f"{'xyz'[int(gs.argmax())]} over {where}; expected <= {max_gyro_std:g} rad/s "
-            "(shorten --init-static or use --init FILE)",
+            "(start at a static segment with --from — `eskf info` lists them —, shorten --init-static, "
+            "or use --init FILE)",
             file=path or None,
             line=int(chunk.line[0]),
         )
@@ -343,7 +344,8 @@ def static_alignment(
         raise InputError(
             f"segment is not static: accelerometer std {as_.max():.3g} m/s^2 on axis "
             f"{'xyz'[int(as_.argmax())]} over {where}; expected <= {max_accel_std:g} m/s^2 "
-            "(shorten --init-static or use --init FILE)",
+            "(start at a static segment with --from — `eskf info` lists them —, shorten --init-static, "
+            "or use --init FILE)",
             file=path or None,
             line=int(chunk.line[0]),
         )
