@@ -43,7 +43,12 @@ def _interp(tk, uk, n, x, model, out):
         x = tk[0]
     elif x > tk[n - 1]:
         x = tk[n - 1]
-    j = _last_at_or_before(tk, n, x)  # clipped to [0, n-2] below
+    _interp_in(tk, uk, n, x, _last_at_or_before(tk, n, x), model, out)
+
+
+@njit(cache=True)
+def _interp_in(tk, uk, n, x, j, model, out):
+    """:func:`_interp` for ``tk[0] <= x <= tk[n-1]`` with ``j`` the last index with ``tk[j] <= x``."""
     if j < 0:
         j = 0
     if j > n - 2:
@@ -61,10 +66,13 @@ def _interp(tk, uk, n, x, model, out):
     for c in range(6):
         out[c] = 0.0
     for i in range(4):
-        li = 1.0
+        num = 1.0
+        den = 1.0
         for m in range(4):
             if m != i:
-                li = li * (x - tk[s + m]) / (tk[s + i] - tk[s + m])
+                num = num * (x - tk[s + m])
+                den = den * (tk[s + i] - tk[s + m])
+        li = num / den  # same operation order as eskf.propagator.interpolate_samples
         for c in range(6):
             out[c] += li * uk[s + i, c]
 
@@ -162,6 +170,12 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
                 U1[k, c] = uk[j, c]
         return tau, U0, Um, U1
     buf = np.empty(6)
+    # interior nodes are the kept samples r0, r0+1, ...: at a sample the interpolant is the sample
+    # itself (the Lagrange/linear weights are exactly 1 and 0), and the midpoint of the interval
+    # [tk[r], tk[r+1]] lies in it, so no search is needed there
+    r0 = 0
+    while r0 < nk and tk[r0] <= t0:
+        r0 += 1
     for k in range(M - 1):
         if k == 0:
             _interp(tk, uk, nk, tau[0], model, buf)
@@ -170,10 +184,18 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
         else:
             for c in range(6):
                 U0[k, c] = U1[k - 1, c]
-        _interp(tk, uk, nk, 0.5 * (tau[k] + tau[k + 1]), model, buf)
+        xm = 0.5 * (tau[k] + tau[k + 1])
+        if 0 < k < M - 2 and nk > 1:
+            _interp_in(tk, uk, nk, xm, r0 + k - 1, model, buf)
+        else:
+            _interp(tk, uk, nk, xm, model, buf)
         for c in range(6):
             Um[k, c] = buf[c]
-        _interp(tk, uk, nk, tau[k + 1], model, buf)
-        for c in range(6):
-            U1[k, c] = buf[c]
+        if k < M - 2:
+            for c in range(6):
+                U1[k, c] = uk[r0 + k, c]
+        else:
+            _interp(tk, uk, nk, tau[k + 1], model, buf)
+            for c in range(6):
+                U1[k, c] = buf[c]
     return tau, U0, Um, U1

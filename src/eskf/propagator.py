@@ -167,11 +167,13 @@ def interpolate_samples(t, u, tq, model: str = "cubic") -> np.ndarray:
     out = np.zeros((tq.shape[0], u.shape[1]))
     nodes = [s + i for i in range(4)]
     for i in range(4):
-        li = np.ones_like(tqc)
+        num = np.ones_like(tqc)
+        den = np.ones_like(tqc)
         for m in range(4):
             if m != i:
-                li = li * (tqc - t[nodes[m]]) / (t[nodes[i]] - t[nodes[m]])
-        out += li[:, None] * u[nodes[i]]
+                num = num * (tqc - t[nodes[m]])
+                den = den * (t[nodes[i]] - t[nodes[m]])
+        out += (num / den)[:, None] * u[nodes[i]]
     return out
 
 
