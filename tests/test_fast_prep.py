@@ -1,5 +1,6 @@
 """The compiled preparation of a call (validation, nodes, interpolated inputs) equals the numpy
-reference bit for bit, and its failures raise the reference's errors."""
+reference to a few ulp (the same formulas; compiled code may round a product-sum differently),
+and its failures raise the reference's errors."""
 
 import numpy as np
 import pytest
@@ -29,8 +30,9 @@ def test_prepare_equals_reference(model, span):
     fast, ref = _pair(sample_model=model, gap_threshold=0.004, gap_policy="ignore")
     got = fast._prepare(span[0], span[1], t, w, a, None)
     want = ref._prepare(span[0], span[1], t, w, a, None)
-    for x, y in zip(got[:4], want[:4], strict=True):
-        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(got[0], want[0])  # the nodes themselves are exact
+    for x, y in zip(got[1:4], want[1:4], strict=True):
+        np.testing.assert_allclose(x, y, rtol=4e-16 * 8, atol=1e-15)
     assert got[4:] == want[4:]
 
 
