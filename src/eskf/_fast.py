@@ -574,30 +574,27 @@ def _discretize(Ab, Bb, Db, Kb, Wb, rotating, grad, qc, dt, phi_order, Phi, Qd, 
 
 # ---------------------------------------------------------------------- the batch loop
 @njit(cache=True, fastmath=_FM)
-def _sandwich(Phi, rows_nz, rows_n, P, Qd, T1, T2):
-    """P ← sym(Φ P Φᵀ + Qd) with loops over the non-zero columns of each row of Φ."""
-    # T1 = Φ P
+def _rows_mul(Phi, rows_nz, rows_n, A, init, out):
+    """out ← init + Φ A (init may be ``None``: zero), looping over the non-zero columns of Φ's rows."""
     for i in range(15):
         for j in range(15):
-            T1[i, j] = 0.0
+            out[i, j] = 0.0 if init is None else init[i, j]
         for m in range(rows_n[i]):
             c = rows_nz[i, m]
             f = Phi[i, c]
             for j in range(15):
-                T1[i, j] += f * P[c, j]
+                out[i, j] += f * A[c, j]
+
+
+@njit(cache=True, fastmath=_FM)
+def _sandwich(Phi, rows_nz, rows_n, P, Qd, T1, T2):
+    """P ← sym(Φ P Φᵀ + Qd) with loops over the non-zero columns of each row of Φ."""
+    _rows_mul(Phi, rows_nz, rows_n, P, None, T1)  # T1 = Φ P
     # T2 = T1ᵀ
     for i in range(15):
         for j in range(15):
             T2[i, j] = T1[j, i]
-    # P = Φ T2 + Qd  (= Φ P Φᵀ + Qd)
-    for i in range(15):
-        for j in range(15):
-            T1[i, j] = Qd[i, j]
-        for m in range(rows_n[i]):
-            c = rows_nz[i, m]
-            f = Phi[i, c]
-            for j in range(15):
-                T1[i, j] += f * T2[c, j]
+    _rows_mul(Phi, rows_nz, rows_n, T2, Qd, T1)  # T1 = Qd + Φ T2 (= Φ P Φᵀ + Qd)
     for i in range(15):
         for j in range(i + 1):
             x = 0.5 * (T1[i, j] + T1[j, i])
@@ -608,14 +605,7 @@ def _sandwich(Phi, rows_nz, rows_n, P, Qd, T1, T2):
 @njit(cache=True, fastmath=_FM)
 def _acc(Phi, rows_nz, rows_n, A, T1):
     """A ← Φ A."""
-    for i in range(15):
-        for j in range(15):
-            T1[i, j] = 0.0
-        for m in range(rows_n[i]):
-            c = rows_nz[i, m]
-            f = Phi[i, c]
-            for j in range(15):
-                T1[i, j] += f * A[c, j]
+    _rows_mul(Phi, rows_nz, rows_n, A, None, T1)
     for i in range(15):
         for j in range(15):
             A[i, j] = T1[i, j]
