@@ -91,8 +91,11 @@ def _new_P(P, Pii, Phi):
 
 
 @njit(cache=True)
-def _prepare(t, w, a, fpar, model, gap, out):
-    """:func:`prepare_nodes` (same argument types as from Python); status etc. into ``out``."""
+def _prepare(t, w, a, fpar, model, gap, gap_is_error, out):
+    """:func:`prepare_nodes` (same argument types as from Python); status etc. into ``out``.
+
+    A gap with ``gap_is_error`` turns the status into ``GAP_ERROR``.
+    """
     oi = np.zeros(6, dtype=np.int64)
     of = np.zeros(1)
     tau, U0, Um, U1 = prepare_nodes(t, w, a, fpar[0], fpar[1], model, fpar[2], gap, oi, of)
@@ -103,7 +106,18 @@ def _prepare(t, w, a, fpar, model, gap, out):
     if oi[4] > 0:
         out[10] = tau[oi[5]]
         out[11] = tau[oi[5] + 1]
-    return tau, U0, Um, U1, oi[0] == OK
+    ok = oi[0] == OK
+    if ok and oi[4] > 0 and gap_is_error:
+        out[0] = GAP_ERROR
+        ok = False
+    return tau, U0, Um, U1, ok
+
+
+@njit(cache=True)
+def _unpack(x, fpar):
+    """Copies of the state ``x = [q, bg, v, ba, p]`` and the frame parameters packed in ``fpar``."""
+    return (x[0:4].copy(), x[4:7].copy(), x[7:10].copy(), x[10:13].copy(), x[13:16].copy(),
+            fpar[16:19].copy(), fpar[19:22].copy(), fpar[22:25].copy())
 
 
 @njit(cache=True, fastmath=_FM)
@@ -118,25 +132,15 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
     method = ipar[1]
     hold = ipar[2] != 0
     record = ipar[3]
-    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, model, fpar[3], out)
-    if ok and out[4] > 0 and ipar[4] != 0:
-        out[0] = GAP_ERROR
-        ok = False
+    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, model, fpar[3], ipar[4] != 0, out)
     if not ok:
         return np.empty((0, 0))
     M = tau.shape[0]
     if record:
         for k in range(M):
             htau[k] = tau[k]
-    q = x[0:4].copy()
-    bg = x[4:7].copy()
-    v = x[7:10].copy()
-    ba = x[10:13].copy()
-    p = x[13:16].copy()
+    q, bg, v, ba, p, wG, gvec, gpar = _unpack(x, fpar)
     qc = fpar[4:16].copy()
-    wG = fpar[16:19].copy()
-    gvec = fpar[19:22].copy()
-    gpar = fpar[22:25].copy()
     P0 = np.empty((15, 15))
     for i in range(15):
         for j in range(15):
@@ -190,20 +194,10 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
 @njit(cache=True, fastmath=_FM)
 def predict_call(t, w, a, x, fpar, ipar, out):
     """Nominal state only, into ``out[O_X:O_X + 16]`` (status etc. as :func:`propagate_call`)."""
-    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], out)
-    if ok and out[4] > 0 and ipar[4] != 0:
-        out[0] = GAP_ERROR
-        ok = False
+    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], ipar[4] != 0, out)
     if not ok:
         return
-    q = x[0:4].copy()
-    bg = x[4:7].copy()
-    v = x[7:10].copy()
-    ba = x[10:13].copy()
-    p = x[13:16].copy()
-    wG = fpar[16:19].copy()
-    gvec = fpar[19:22].copy()
-    gpar = fpar[22:25].copy()
+    q, bg, v, ba, p, wG, gvec, gpar = _unpack(x, fpar)
     method = ipar[1]
     local = ipar[5] != 0
     rotating = ipar[6] != 0
