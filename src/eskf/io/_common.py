@@ -265,3 +265,14 @@ def iter_numeric_rows(path, n_fields: int, time_unit: str, expected: str, what: 
                         f"expected a number, got {fields[c].strip()[:40]!r}", file=path, line=lineno, column=c + 1
                     ) from None
             yield lineno, t, vals
+
+
+def collect_rows(rows):
+    """Columns ``(t_list, value_list, line_list)`` of the ``(line, t_ns, values)`` tuples of
+    :func:`iter_numeric_rows`."""
+    t_list, v_list, l_list = [], [], []
+    for lineno, t, vals in rows:
+        t_list.append(t)
+        v_list.append(vals)
+        l_list.append(lineno)
+    return t_list, v_list, l_list

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eskf.errors import InputError
-from eskf.io._common import iter_numeric_rows
+from eskf.io._common import collect_rows, iter_numeric_rows
 from eskf.io._text import DelimitedImuStream
 
 __all__ = [
@@ -166,12 +166,7 @@ def read_euroc_state(path) -> StateTrajectory:
         time stamps.
     """
     path = os.fspath(path)
-    t_list, v_list, l_list = [], [], []
-    for lineno, t, vals in iter_euroc_state_rows(path):
-        t_list.append(t)
-        v_list.append(vals)
-        l_list.append(lineno)
-    return euroc_state_from_rows(path, t_list, v_list, l_list)
+    return euroc_state_from_rows(path, *collect_rows(iter_euroc_state_rows(path)))
 
 
 def iter_euroc_state_rows(path):

@@ -13,7 +13,7 @@ import os
 import numpy as np
 
 from eskf.errors import InputError
-from eskf.io._common import iter_numeric_rows, ns_to_seconds_str
+from eskf.io._common import collect_rows, iter_numeric_rows, ns_to_seconds_str
 from eskf.io.euroc import StateTrajectory
 
 __all__ = ["read_tum", "format_tum_rows", "TUM_HEADER"]
@@ -42,12 +42,7 @@ def read_tum(path) -> StateTrajectory:
         quaternions, non-increasing time stamps.
     """
     path = os.fspath(path)
-    t_list, v_list, l_list = [], [], []
-    for lineno, t, row in iter_tum_rows(path):
-        t_list.append(t)
-        v_list.append(row)
-        l_list.append(lineno)
-    return tum_from_rows(path, t_list, v_list, l_list)
+    return tum_from_rows(path, *collect_rows(iter_tum_rows(path)))
 
 
 def iter_tum_rows(path):
