@@ -28,7 +28,15 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from benchmark import NOISE, gtsam, gtsam_params, gtsam_run, simulated  # noqa: E402
+from benchmark import (  # noqa: E402
+    NOISE,
+    gtsam,
+    gtsam_lean_inputs,
+    gtsam_lean_run,
+    gtsam_params,
+    gtsam_run,
+    simulated,
+)
 
 from eskf import LocalFrame, Propagator  # noqa: E402
 
@@ -63,23 +71,10 @@ def main(argv=None):
             gtsam_run(params, states[s], rec.t[sl], rec.omega_m[sl], rec.accel_m[sl], n=10)
 
     if gtsam is not None:  # GTSAM without the per-call setup: NavState and dt prepared outside the timing
-        from eskf.quaternion import quat_to_rot
-
-        lean_in = {}
-        for s in starts:
-            st = states[s]
-            ns = gtsam.NavState(gtsam.Rot3(quat_to_rot(st.q).T), gtsam.Point3(*st.p), np.asarray(st.v))
-            sl = slice(s, s + 11)
-            lean_in[s] = (ns, rec.accel_m[sl], rec.omega_m[sl], np.diff(rec.t[sl]))
-        bias = gtsam.imuBias.ConstantBias()
+        lean_in = gtsam_lean_inputs(states, rec, starts)
 
     def vio_gtsam_lean():
-        for s in starts:
-            ns, acc, om, dt = lean_in[s]
-            pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
-            for k in range(10):
-                pim.integrateMeasurement(acc[k], om[k], dt[k])
-            pim.predict(ns, bias)
+        gtsam_lean_run(params, lean_in, starts)
 
     t0 = time.perf_counter()
     s = starts[0]

@@ -78,8 +78,33 @@ def gtsam_run(params, s0, t, w, a, n=None):
     integrate = pim.integrateMeasurement
     for k in range(len(dt) if n is None else n):
         integrate(a[k], w[k], dt[k])
-    ns = gtsam.NavState(gtsam.Rot3(quat_to_rot(s0.q).T), gtsam.Point3(*s0.p), np.asarray(s0.v))
-    return pim.predict(ns, bias), pim
+    return pim.predict(gtsam_navstate(s0), bias), pim
+
+
+def gtsam_navstate(state):
+    """GTSAM NavState of an eskf state (attitude body-to-world = C(q_IG)ᵀ)."""
+    return gtsam.NavState(gtsam.Rot3(quat_to_rot(state.q).T), gtsam.Point3(*state.p), np.asarray(state.v))
+
+
+def gtsam_lean_inputs(states, rec, starts):
+    """Per VIO interval: NavState, 10 accel/rate samples and their Δt, prepared outside any timing."""
+    out = {}
+    for s in starts:
+        s = int(s)
+        sl = slice(s, s + 11)
+        out[s] = (gtsam_navstate(states[s]), rec.accel_m[sl], rec.omega_m[sl], np.diff(rec.t[sl]))
+    return out
+
+
+def gtsam_lean_run(params, lean_in, starts):
+    """GTSAM's own cost of the VIO intervals: 10 × integrateMeasurement + predict each."""
+    bias = gtsam.imuBias.ConstantBias()
+    for s in starts:
+        ns, acc, om, dts = lean_in[int(s)]
+        pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
+        for k in range(10):
+            pim.integrateMeasurement(acc[k], om[k], dts[k])
+        pim.predict(ns, bias)
 
 
 def naive_run(s0, P0, t, w, a, Qc):
@@ -314,22 +339,10 @@ def main(argv=None):
             gtsam_run(params, stv, rec_v.t[sl], rec_v.omega_m[sl], rec_v.accel_m[sl], n=10)
 
     if gtsam is not None:  # GTSAM's own cost: NavState and intervals prepared outside the timing
-        lean_in = {}
-        for s in starts:
-            s = int(s)
-            stv = vstates[s]
-            ns = gtsam.NavState(gtsam.Rot3(quat_to_rot(stv.q).T), gtsam.Point3(*stv.p), np.asarray(stv.v))
-            sl = slice(s, s + 11)
-            lean_in[s] = (ns, rec_v.accel_m[sl], rec_v.omega_m[sl], np.diff(rec_v.t[sl]))
-        lean_bias = gtsam.imuBias.ConstantBias()
+        lean_in = gtsam_lean_inputs(vstates, rec_v, starts)
 
     def vio_gtsam_lean():
-        for s in starts:
-            ns, acc, om, dts = lean_in[int(s)]
-            pim = gtsam.PreintegratedCombinedMeasurements(params, lean_bias)
-            for k in range(10):
-                pim.integrateMeasurement(acc[k], om[k], dts[k])
-            pim.predict(ns, lean_bias)
+        gtsam_lean_run(params, lean_in, starts)
 
     P15 = Pbig[:15, :15].copy()
     vio_eskf(Pbig)
