@@ -971,66 +971,87 @@ def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
                 Qw[12 + i, 12 + j] = f * (g0 * G0 - g2 * G2 + sa * sq1 + sr * sq3)
 
 
-@njit(cache=True, fastmath=_FM)
-def _phi_rows(S, Dst, wsp, h, Q):
-    """Dst = Φ S + Q over 16 columns, with Φ's blocks in wsp (S, Dst: (16, 16), distinct)."""
-    for r in range(3):
-        a0, a1, a2 = wsp[_R, r, 0], wsp[_R, r, 1], wsp[_R, r, 2]
-        b0, b1, b2 = wsp[_PTG, r, 0], wsp[_PTG, r, 1], wsp[_PTG, r, 2]
-        for j in range(16):
-            x = a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j] + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
-            x += Q[r, j]
-            Dst[r, j] = x
-    for r in range(3):
-        for j in range(16):
-            x = S[3 + r, j]
-            y = S[9 + r, j]
-            x += Q[3 + r, j]
-            y += Q[9 + r, j]
-            Dst[3 + r, j] = x
-            Dst[9 + r, j] = y
-    for r in range(3):
-        a0, a1, a2 = wsp[_PVT, r, 0], wsp[_PVT, r, 1], wsp[_PVT, r, 2]
-        b0, b1, b2 = wsp[_PVG, r, 0], wsp[_PVG, r, 1], wsp[_PVG, r, 2]
-        c0, c1, c2 = wsp[_PVA, r, 0], wsp[_PVA, r, 1], wsp[_PVA, r, 2]
-        for j in range(16):
-            x = (
-                S[6 + r, j]
-                + a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j]
-                + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
-                + c0 * S[9, j] + c1 * S[10, j] + c2 * S[11, j]
-            )
-            x += Q[6 + r, j]
-            Dst[6 + r, j] = x
-    for r in range(3):
-        a0, a1, a2 = wsp[_PPT, r, 0], wsp[_PPT, r, 1], wsp[_PPT, r, 2]
-        b0, b1, b2 = wsp[_PPG, r, 0], wsp[_PPG, r, 1], wsp[_PPG, r, 2]
-        c0, c1, c2 = wsp[_PPA, r, 0], wsp[_PPA, r, 1], wsp[_PPA, r, 2]
-        for j in range(16):
-            x = (
-                S[12 + r, j] + h * S[6 + r, j]
-                + a0 * S[0, j] + a1 * S[1, j] + a2 * S[2, j]
-                + b0 * S[3, j] + b1 * S[4, j] + b2 * S[5, j]
-                + c0 * S[9, j] + c1 * S[10, j] + c2 * S[11, j]
-            )
-            x += Q[12 + r, j]
-            Dst[12 + r, j] = x
+@njit(cache=True, fastmath=_FM, inline="always")
+def _phi_rows(S, Dst, wsp, h, Q, addq):
+    """Dst = Φ S (+ Q if addq) over 16 columns, Φ's blocks in wsp; S, Dst, Q flat (256,) row-major 16×16.
+
+    Flat arrays with constant offsets and one column loop per block row (the three rows of a block
+    share their loads of S) let LLVM vectorise each loop over the 16 columns with one alias check.
+    """
+    for blk in range(3):  # 0: θ rows, 1: v rows, 2: p rows
+        if blk == 0:
+            ia, ib, ic = _R, _PTG, _PTG
+        elif blk == 1:
+            ia, ib, ic = _PVT, _PVG, _PVA
+        else:
+            ia, ib, ic = _PPT, _PPG, _PPA
+        a00, a01, a02 = wsp[ia, 0, 0], wsp[ia, 0, 1], wsp[ia, 0, 2]
+        a10, a11, a12 = wsp[ia, 1, 0], wsp[ia, 1, 1], wsp[ia, 1, 2]
+        a20, a21, a22 = wsp[ia, 2, 0], wsp[ia, 2, 1], wsp[ia, 2, 2]
+        b00, b01, b02 = wsp[ib, 0, 0], wsp[ib, 0, 1], wsp[ib, 0, 2]
+        b10, b11, b12 = wsp[ib, 1, 0], wsp[ib, 1, 1], wsp[ib, 1, 2]
+        b20, b21, b22 = wsp[ib, 2, 0], wsp[ib, 2, 1], wsp[ib, 2, 2]
+        if blk == 0:
+            for j in range(16):
+                s0, s1, s2 = S[j], S[16 + j], S[32 + j]
+                s3, s4, s5 = S[48 + j], S[64 + j], S[80 + j]
+                x0 = a00 * s0 + a01 * s1 + a02 * s2 + b00 * s3 + b01 * s4 + b02 * s5
+                x1 = a10 * s0 + a11 * s1 + a12 * s2 + b10 * s3 + b11 * s4 + b12 * s5
+                x2 = a20 * s0 + a21 * s1 + a22 * s2 + b20 * s3 + b21 * s4 + b22 * s5
+                if addq:
+                    x0 += Q[j]
+                    x1 += Q[16 + j]
+                    x2 += Q[32 + j]
+                Dst[j] = x0
+                Dst[16 + j] = x1
+                Dst[32 + j] = x2
+        else:
+            c00, c01, c02 = wsp[ic, 0, 0], wsp[ic, 0, 1], wsp[ic, 0, 2]
+            c10, c11, c12 = wsp[ic, 1, 0], wsp[ic, 1, 1], wsp[ic, 1, 2]
+            c20, c21, c22 = wsp[ic, 2, 0], wsp[ic, 2, 1], wsp[ic, 2, 2]
+            o = 96 if blk == 1 else 192  # first row of the block (6 or 12) × 16
+            hv = 0.0 if blk == 1 else h  # Φ_pv = h I
+            for j in range(16):
+                s0, s1, s2 = S[j], S[16 + j], S[32 + j]
+                s3, s4, s5 = S[48 + j], S[64 + j], S[80 + j]
+                s9, s10, s11 = S[144 + j], S[160 + j], S[176 + j]
+                x0 = (S[o + j] + hv * S[96 + j] + a00 * s0 + a01 * s1 + a02 * s2
+                      + b00 * s3 + b01 * s4 + b02 * s5 + c00 * s9 + c01 * s10 + c02 * s11)
+                x1 = (S[o + 16 + j] + hv * S[112 + j] + a10 * s0 + a11 * s1 + a12 * s2
+                      + b10 * s3 + b11 * s4 + b12 * s5 + c10 * s9 + c11 * s10 + c12 * s11)
+                x2 = (S[o + 32 + j] + hv * S[128 + j] + a20 * s0 + a21 * s1 + a22 * s2
+                      + b20 * s3 + b21 * s4 + b22 * s5 + c20 * s9 + c21 * s10 + c22 * s11)
+                if addq:
+                    x0 += Q[o + j]
+                    x1 += Q[o + 16 + j]
+                    x2 += Q[o + 32 + j]
+                Dst[o + j] = x0
+                Dst[o + 16 + j] = x1
+                Dst[o + 32 + j] = x2
+    for j in range(48):  # bias rows: identity
+        x = S[48 + j]
+        y = S[144 + j]
+        if addq:
+            x += Q[48 + j]
+            y += Q[144 + j]
+        Dst[48 + j] = x
+        Dst[144 + j] = y
 
 
 @njit(cache=True, fastmath=_FM)
-def _local_update(Pw, T, Tt, Qw, Z, wsp, acc, h):
-    """Pw ← Φ Pwᵀ Φᵀ + Qx and the Φ_acc blocks ← Φ Φ_acc.
+def _local_update(Pw, T, Tt, Qw, wsp, acc, h):
+    """Pw ← Φ Pwᵀ Φᵀ + Qx and the Φ_acc blocks ← Φ Φ_acc (Pw, T, Tt, Qw flat (256,), 16×16).
 
     Pw is not symmetrised here: Qw holds Qx = diag(Qd) + 2 × strict upper triangle of Qd (its lower
     triangle is zero), so sym(Qx) = Qd, and X ↦ Φ Xᵀ Φᵀ commutes with sym(X) = (X + Xᵀ)/2: the
     symmetric part of Pw is exactly the symmetrised recursion P ← Φ P Φᵀ + Qd (the diagonal at
     every step), and the caller symmetrises whenever P is read.
     """
-    _phi_rows(Pw, T, wsp, h, Z)
+    _phi_rows(Pw, T, wsp, h, Qw, False)
     for i in range(15):
         for j in range(15):
-            Tt[i, j] = T[j, i]
-    _phi_rows(Tt, Pw, wsp, h, Qw)
+            Tt[16 * i + j] = T[16 * j + i]
+    _phi_rows(Tt, Pw, wsp, h, Qw, True)
     _acc_update(acc, wsp, h)
 
 
@@ -1160,11 +1181,12 @@ def _run_local(
     for i in range(3):
         acc[_AR, i, i] = 1.0
     ser = np.zeros(_NSER)
-    Pw = np.zeros((16, 16))
-    T = np.zeros((16, 16))
-    Tt = np.zeros((16, 16))
-    Qw = np.zeros((16, 16))
-    Z = np.zeros((16, 16))
+    Pf = np.zeros(256)  # flat 16×16 (see _phi_rows); Pw, Qw: 2-d views of the same memory
+    Pw = Pf.reshape(16, 16)
+    T = np.zeros(256)
+    Tt = np.zeros(256)
+    Qf = np.zeros(256)
+    Qw = Qf.reshape(16, 16)
     for i in range(15):
         for j in range(15):
             Pw[i, j] = P[i, j]
@@ -1215,7 +1237,7 @@ def _run_local(
         h = dt / nsub
         _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw)
         for _ in range(nsub):
-            _local_update(Pw, T, Tt, Qw, Z, wsp, acc, h)
+            _local_update(Pf, T, Tt, Qf, wsp, acc, h)
             t_acc += h
         if record:
             hq[k + 1, :] = q
@@ -1249,11 +1271,9 @@ def _local_dense(Bb, Db, w, qc, h, Phi, Qd):
             wsp[_B, i, j] = Bb[i, j]
             wsp[_D, i, j] = Db[i, j]
     _local_discretize(w[0], w[1], w[2], h, qc, wsp, ser, Qw)
-    Pw = np.zeros((16, 16))
-    T = np.zeros((16, 16))
-    Tt = np.zeros((16, 16))
-    Z = np.zeros((16, 16))
-    _local_update(Pw, T, Tt, Qw, Z, wsp, acc, h)
+    Pf = np.zeros(256)
+    Pw = Pf.reshape(16, 16)
+    _local_update(Pf, np.zeros(256), np.zeros(256), Qw.reshape(256), wsp, acc, h)
     _acc_dense(acc, h, Phi)
     for i in range(15):
         for j in range(15):

@@ -34,7 +34,7 @@ from numba import njit
 from ._fast import _FM, _rk4_local, _run_local, _step
 from ._fast_prep import OK, prepare_nodes
 
-__all__ = ["propagate_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_QD"]
+__all__ = ["propagate_call", "prepare_call", "finish_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_QD"]
 
 GAP_ERROR = 100  # status: gaps found with gap_policy="error" (the kernel did not run)
 N_FPAR = 25
@@ -120,6 +120,18 @@ def _unpack(x, fpar):
             fpar[16:19].copy(), fpar[19:22].copy(), fpar[22:25].copy())
 
 
+@njit(cache=True)
+def prepare_call(t, w, a, x, P, fpar, ipar, out):
+    """The start of :func:`propagate_call`: ``(tau, U0, Um, U1, ok, q, bg, v, ba, p, P0)``."""
+    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], ipar[4] != 0, out)
+    q, bg, v, ba, p = x[0:4].copy(), x[4:7].copy(), x[7:10].copy(), x[10:13].copy(), x[13:16].copy()
+    P0 = np.empty((15, 15))
+    for i in range(15):
+        for j in range(15):
+            P0[i, j] = P[i, j]
+    return tau, U0, Um, U1, ok, q, bg, v, ba, p, P0
+
+
 @njit(cache=True, fastmath=_FM)
 def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
     """The compiled part of one local-frame propagation; returns ``P_out`` (n×n, a new array).
@@ -148,6 +160,17 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
     Pii = P0.copy()
     Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba, Pii, qc, wG, gvec, gpar, method, hold,
                      record, hq, hv, hp, hPd, hP)
+    return finish_call(x, P, P0, Pii, Phi, q, v, p, out)
+
+
+@njit(cache=True, fastmath=_FM)
+def finish_call(x, P, P0, Pii, Phi, q, v, p, out):
+    """The end of :func:`propagate_call` after the kernel: state, ``Φ_acc``, ``Qd_acc`` and health into
+    ``out``; returns the new ``P`` (``P0``: the IMU block before, ``Pii`` after the kernel).
+
+    Also called from Python after :func:`prepare_call` and :func:`eskf._fast._run_local` for long
+    calls (see ``Propagator._propagate_call``).
+    """
     for i in range(4):
         out[O_X + i] = q[i]
     for i in range(3):

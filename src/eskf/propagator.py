@@ -48,6 +48,8 @@ __all__ = [
 logger = logging.getLogger("eskf")
 
 _EMPTY1 = np.empty(0)
+# propagate(): calls with more samples run as prepare / kernel / finish (see _propagate_split)
+_ONE_CALL_MAX = 32
 _HEALTH_PD = CovarianceHealth(True, float("nan"), 0.0, ())
 _EMPTY2 = np.empty((0, 0))
 _EMPTY3 = np.empty((0, 0, 0))
@@ -564,7 +566,10 @@ class Propagator:
         else:
             ipar = self._ipar
             hist = (_EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
-        P_out = mod.propagate_call(t, w, a, x, _c(P), fpar, ipar, out, *hist)
+        if t.shape[0] <= _ONE_CALL_MAX:
+            P_out = mod.propagate_call(t, w, a, x, _c(P), fpar, ipar, out, *hist)
+        else:
+            P_out = self._propagate_split(t, w, a, x, _c(P), fpar, ipar, out, hist)
         status, _, n_dup, n_used, n_gaps, _, chol_ok, M, max_dt, asym = out[:10].tolist()
         if status:
             self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
@@ -603,6 +608,27 @@ class Propagator:
             health=health,
             history=history,
         )
+
+    def _propagate_split(self, t, w, a, x, P, fpar, ipar, out, hist):
+        """:func:`eskf._fast_call.propagate_call` as three compiled calls (prepare, kernel, finish).
+
+        Same arithmetic. For long calls: inlined into the one-call function the kernel runs ~30 %
+        slower per sample (LLVM optimises the large merged function less well), while the two extra
+        dispatches (~2 µs) only matter for short (VIO) calls.
+        """
+        mod = self._call_mod
+        tau, U0, Um, U1, ok, q, bg, v, ba, p, P0 = mod.prepare_call(t, w, a, x, P, fpar, ipar, out)
+        if not ok:
+            return np.empty((0, 0))
+        record = int(ipar[3])
+        htau, hq, hv, hp, hPd, hP = hist
+        if record:
+            htau[: tau.shape[0]] = tau
+        _fast, qc, wG, _, _, gvec, gpar, method, hold, _ = self._fast
+        Pii = P0.copy()
+        Phi = _fast._run_local(tau, U0, Um, U1, q, v, p, bg, ba, Pii, qc, wG, gvec, gpar, method, hold,
+                               record, hq, hv, hp, hPd, hP)
+        return mod.finish_call(x, P, P0, Pii, Phi, q, v, p, out)
 
     def _fast_params(self):
         """The kernel's static arguments, or ``False`` when the reference loop must run."""
