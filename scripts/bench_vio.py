@@ -7,7 +7,8 @@ Usage::
 The VIO case of ``scripts/benchmark.py`` on its own (same stream, states, P and GTSAM setup, which
 are imported from it): the state at a sample of the simulated 200 Hz figure-eight, the camera 10
 samples later + 2.5 ms (between samples, so the end is interpolated), the samples around the
-interval passed (the cubic's stencil), P with 30 clones (195×195) or none (15×15); GTSAM integrates
+interval passed (the cubic's stencil), P with 30 clones (195×195) or none (15×15), updated in place
+(``out=P``, what :class:`eskf.Filter` does) or returned as a new array; GTSAM integrates
 the same 10 samples (``PreintegratedCombinedMeasurements.integrateMeasurement``) and predicts —
 as ``benchmark.py`` (``gtsam_run``: the NavState built from the eskf state and ``np.diff`` of the
 stamps inside the call) and "lean" (NavState and intervals prepared outside the timing: GTSAM's own
@@ -60,10 +61,12 @@ def main(argv=None):
     states = {s: traj.state_at(rec.t[s]) for s in starts}
     params = gtsam_params() if gtsam is not None else None
 
-    def vio_eskf(Pm):
+    def vio_eskf(Pm, inplace=False):
+        out = Pm if inplace else None  # in place: as Filter.propagate_to (Pm is a working copy)
         for s in starts:
             sl = slice(s - 1, s + 13)
-            prop.propagate(states[s], Pm, rec.t[sl], rec.omega_m[sl], rec.accel_m[sl], t_end=rec.t[s + 10] + 0.0025)
+            prop.propagate(states[s], Pm, rec.t[sl], rec.omega_m[sl], rec.accel_m[sl], t_end=rec.t[s + 10] + 0.0025,
+                           out=out)
 
     def vio_gtsam():
         for s in starts:
@@ -81,7 +84,9 @@ def main(argv=None):
     prop.propagate(states[s], Pbig, rec.t[s - 1:s + 13], rec.omega_m[s - 1:s + 13], rec.accel_m[s - 1:s + 13],
                    t_end=rec.t[s + 10] + 0.0025)
     t_first = time.perf_counter() - t0
-    contenders = {"eskf30": lambda: vio_eskf(Pbig), "eskf0": lambda: vio_eskf(P15)}
+    Pw30, Pw0 = Pbig.copy(), P15.copy()
+    contenders = {"eskf30_inplace": lambda: vio_eskf(Pw30, True), "eskf30": lambda: vio_eskf(Pbig),
+                  "eskf0_inplace": lambda: vio_eskf(Pw0, True), "eskf0": lambda: vio_eskf(P15)}
     if gtsam is not None:
         contenders["gtsam"] = vio_gtsam
         contenders["gtsam_lean"] = vio_gtsam_lean
@@ -99,7 +104,9 @@ def main(argv=None):
     print(f"first propagation in this process (numba import + cache load or compile): {t_first:.2f} s")
     print(f"medians of {R} interleaved repeats x {len(starts)} camera intervals [µs per interval]")
     g = med.get("gtsam")
-    labels = {"eskf30": "eskf, 30 clones (P 195x195)", "eskf0": "eskf, no clones (P 15x15)",
+    labels = {"eskf30_inplace": "eskf, 30 clones, out=P (in place, as Filter)",
+              "eskf30": "eskf, 30 clones, new P (195x195)",
+              "eskf0_inplace": "eskf, no clones, out=P (in place)", "eskf0": "eskf, no clones, new P (15x15)",
               "gtsam": "GTSAM 10 x integrateMeasurement + predict",
               "gtsam_lean": "GTSAM, NavState/dt prepared outside"}
     gl = med.get("gtsam_lean")
@@ -107,7 +114,8 @@ def main(argv=None):
         spread = f"[{min(T[k]):.1f} .. {max(T[k]):.1f}]"
         ratio = "" if g is None else f"  GTSAM/this = {g / v:.2f}, GTSAM lean/this = {gl / v:.2f}"
         print(f"  {labels[k]:45s} {v:7.1f} {spread}{ratio}")
-    print(f"  30 clones / no clones: {med['eskf30'] / med['eskf0']:.2f}")
+    print(f"  30 clones / no clones: {med['eskf30_inplace'] / med['eskf0_inplace']:.2f} (in place), "
+          f"{med['eskf30'] / med['eskf0']:.2f} (new P)")
     return med
 
 

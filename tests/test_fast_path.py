@@ -481,3 +481,44 @@ def test_single_call_short_calls_and_one_signature():
     fast.predict_pose(s0, tr, w, a, t[-1])
     assert len(_fast_call.propagate_call.signatures) == 1
     assert len(_fast_call.predict_call.signatures) == 1
+
+
+@pytest.mark.parametrize("backend", ["auto", "reference"])
+@pytest.mark.parametrize("n", [12, 60])
+@pytest.mark.parametrize("K", [0, 5])
+def test_out_in_place_and_into_buffer(backend, n, K):
+    """``out=P`` updates in place (clone block untouched), ``out=buf`` fills buf: both equal the default."""
+    frame, s0, P, t, w, a, t_end = _vio_inputs(K, n=n)
+    prop = Propagator(frame, NOISE, backend=backend)
+    want = prop.propagate(s0, P, t, w, a, t_end=t_end)
+    buf = np.full_like(P, np.nan)
+    r_buf = prop.propagate(s0, P, t, w, a, t_end=t_end, out=buf)
+    assert r_buf.P is buf
+    assert np.array_equal(buf, want.P)
+    Pi = P.copy()
+    r_in = prop.propagate(s0, Pi, t, w, a, t_end=t_end, out=Pi)
+    assert r_in.P is Pi
+    assert np.array_equal(Pi, want.P)
+    assert np.array_equal(Pi[15:, 15:], P[15:, 15:])
+    assert np.array_equal(r_in.Phi, want.Phi) and np.array_equal(r_in.Qd, want.Qd)
+
+
+def test_out_rejected_and_untouched_on_error():
+    frame, s0, P, t, w, a, t_end = _vio_inputs(2)
+    prop = Propagator(frame, NOISE)
+    for bad, msg in [
+        (np.zeros((P.shape[0], P.shape[0] + 1)), "shape"),
+        (np.zeros(P.shape, dtype=np.float32), "float64"),
+        (np.asfortranarray(np.zeros(P.shape)), "C-contiguous"),
+        (np.zeros(P.shape).T.copy()[:, :].T, "C-contiguous"),
+    ]:
+        with pytest.raises(ValueError, match=msg):
+            prop.propagate(s0, P, t, w, a, t_end=t_end, out=bad)
+    ro = P.copy()
+    ro.setflags(write=False)
+    with pytest.raises(ValueError, match="writable"):
+        prop.propagate(s0, ro, t, w, a, t_end=t_end, out=ro)
+    Pi = P.copy()
+    with pytest.raises(Exception, match="before"):  # target before the state: nothing written
+        prop.propagate(s0, Pi, t, w, a, t_end=s0.t - 1.0, out=Pi)
+    assert np.array_equal(Pi, P)

@@ -338,6 +338,23 @@ def test_propagate_and_clone_equals_propagate_then_augment_by_hand(prop, rec):
         filt.propagate_and_clone(t_cam[-1])
 
 
+def test_propagate_to_updates_the_covariance_in_place(prop, rec):
+    """propagate_to writes into the filter's array (views see it); the clone block is untouched."""
+    filt = make_filter(prop, rec)
+    filt.feed_imu(rec.t, rec.omega_m, rec.accel_m)
+    filt.propagate_and_clone(0.1)
+    filt.propagate_and_clone(0.2)
+    view, snap, s_before = filt.P, filt.P.copy(), filt.state
+    res = filt.propagate_to(0.3)
+    want = prop.propagate(s_before, snap, rec.t, rec.omega_m, rec.accel_m, t_end=0.3)
+    assert np.shares_memory(view, filt.P) and np.shares_memory(res.P, filt.P)
+    np.testing.assert_array_equal(view, filt.P)
+    np.testing.assert_array_equal(filt.P[15:, 15:], snap[15:, 15:])
+    assert not np.array_equal(filt.P[:15], snap[:15])
+    np.testing.assert_allclose(filt.P, want.P, rtol=1e-9, atol=1e-18)
+    assert not view.flags.writeable
+
+
 def test_window_oldest_first_marginalisation(prop, rec):
     filt = make_filter(prop, rec, max_clones=3)
     filt.feed_imu(rec.t, rec.omega_m, rec.accel_m)

@@ -34,7 +34,7 @@ from numba import njit
 from ._fast import _FM, _rk4_local, _run_local, _step
 from ._fast_prep import OK, prepare_nodes
 
-__all__ = ["propagate_call", "prepare_call", "finish_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_QD"]
+__all__ = ["propagate_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_QD"]
 
 GAP_ERROR = 100  # status: gaps found with gap_policy="error" (the kernel did not run)
 N_FPAR = 25
@@ -66,28 +66,39 @@ def _cholesky_ok(A, L):
 
 
 @njit(cache=True, fastmath=_FM)
-def _new_P(P, Pii, Phi):
-    """``P`` with the IMU block replaced and the cross blocks ``Φ P_IC`` (+ transposes), a new array."""
+def _write_P(P, Pii, Phi, P_out, same):
+    """``P_out`` ← ``P`` with the IMU block replaced by ``Pii`` and the cross blocks by ``Φ P_IC``.
+
+    ``same``: ``P_out`` is ``P`` (in place: the clone block is left as it is). The cross block is
+    formed in a buffer first, so the in-place update never reads a row it has overwritten; its rows
+    are combinations of P's rows (vectorised over the columns), skipping Φ's zero entries.
+    """
     n = P.shape[0]
-    P_out = np.empty((n, n))
-    for i in range(15):  # row views; the k loop unrolls and the j loop vectorises (~5x 2-d +=)
+    m = n - 15
+    C = np.zeros((15, m))
+    for i in range(15):
+        c = C[i]
+        for k in range(15):
+            f = Phi[i, k]
+            if f != 0.0:
+                r = P[k]
+                for j in range(m):
+                    c[j] += f * r[15 + j]
+    for i in range(15):
         o = P_out[i]
-        f = Phi[i]
         for j in range(15):
             o[j] = Pii[i, j]
-        for j in range(15, n):
-            s = 0.0
-            for k in range(15):
-                s += f[k] * P[k, j]
-            o[j] = s
-    for i in range(15, n):
-        o = P_out[i]
-        r = P[i]
+        c = C[i]
+        for j in range(m):
+            o[15 + j] = c[j]
+    for i in range(m):
+        o = P_out[15 + i]
         for j in range(15):
-            o[j] = P_out[j, i]
-        for j in range(15, n):
-            o[j] = r[j]
-    return P_out
+            o[j] = C[j, i]
+        if not same:
+            r = P[15 + i]
+            for j in range(m):
+                o[15 + j] = r[15 + j]
 
 
 @njit(cache=True)
@@ -120,25 +131,14 @@ def _unpack(x, fpar):
             fpar[16:19].copy(), fpar[19:22].copy(), fpar[22:25].copy())
 
 
-@njit(cache=True)
-def prepare_call(t, w, a, x, P, fpar, ipar, out):
-    """The start of :func:`propagate_call`: ``(tau, U0, Um, U1, ok, q, bg, v, ba, p, P0)``."""
-    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], ipar[4] != 0, out)
-    q, bg, v, ba, p = x[0:4].copy(), x[4:7].copy(), x[7:10].copy(), x[10:13].copy(), x[13:16].copy()
-    P0 = np.empty((15, 15))
-    for i in range(15):
-        for j in range(15):
-            P0[i, j] = P[i, j]
-    return tau, U0, Um, U1, ok, q, bg, v, ba, p, P0
-
-
 @njit(cache=True, fastmath=_FM)
-def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
-    """The compiled part of one local-frame propagation; returns ``P_out`` (n×n, a new array).
+def propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp, hPd, hP):
+    """The compiled part of one local-frame propagation, the new covariance into ``P_out`` (n×n).
 
-    Fills ``out`` (see ``N_OUT``). ``record`` (``ipar[3]``) 1 or 2: the nodes, states, diag(P) and
-    (2) the IMU blocks go into the first M rows of ``htau (≥M,)``, ``hq (≥M, 4)``, ``hv``, ``hp
-    (≥M, 3)``, ``hPd (≥M, 15)``, ``hP (≥M, 15, 15)``. On a non-OK status ``P_out`` is empty.
+    ``same``: ``P_out`` is ``P`` (in place). Fills ``out`` (see ``N_OUT``); returns whether the status
+    is OK. ``record`` (``ipar[3]``) 1 or 2: the nodes, states, diag(P) and (2) the IMU blocks go
+    into the first M rows of ``htau (≥M,)``, ``hq (≥M, 4)``, ``hv``, ``hp (≥M, 3)``, ``hPd (≥M, 15)``,
+    ``hP (≥M, 15, 15)``. On a non-OK status ``P_out`` is untouched.
     """
     model = ipar[0]
     method = ipar[1]
@@ -146,7 +146,7 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
     record = ipar[3]
     tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, model, fpar[3], ipar[4] != 0, out)
     if not ok:
-        return np.empty((0, 0))
+        return False
     M = tau.shape[0]
     if record:
         for k in range(M):
@@ -160,16 +160,14 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, htau, hq, hv, hp, hPd, hP):
     Pii = P0.copy()
     Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba, Pii, qc, wG, gvec, gpar, method, hold,
                      record, hq, hv, hp, hPd, hP)
-    return finish_call(x, P, P0, Pii, Phi, q, v, p, out)
+    finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same)
+    return True
 
 
 @njit(cache=True, fastmath=_FM)
-def finish_call(x, P, P0, Pii, Phi, q, v, p, out):
+def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
     """The end of :func:`propagate_call` after the kernel: state, ``Φ_acc``, ``Qd_acc`` and health into
-    ``out``; returns the new ``P`` (``P0``: the IMU block before, ``Pii`` after the kernel).
-
-    Also called from Python after :func:`prepare_call` and :func:`eskf._fast._run_local` for long
-    calls (see ``Propagator._propagate_call``).
+    ``out``, the new covariance into ``P_out`` (``P0``: the IMU block before, ``Pii`` after the kernel).
     """
     for i in range(4):
         out[O_X + i] = q[i]
@@ -178,29 +176,36 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out):
         out[O_X + 7 + i] = v[i]
         out[O_X + 10 + i] = x[10 + i]
         out[O_X + 13 + i] = p[i]
-    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised
-    T = np.empty((15, 15))
+    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised; rows of Φ P0 and of (Φ P0) Φᵀ as combinations
+    # of rows of P0 and of Φᵀ (vectorised over the columns, Φ's zeros skipped)
+    T = np.zeros((15, 15))
+    PhiT = np.empty((15, 15))
     for i in range(15):
-        f = Phi[i]
         for j in range(15):
-            s = 0.0
-            for k in range(15):
-                s += f[k] * P0[k, j]
-            T[i, j] = s
-    Qd = np.empty((15, 15))
+            PhiT[i, j] = Phi[j, i]
     for i in range(15):
         r = T[i]
+        for k in range(15):
+            f = Phi[i, k]
+            if f != 0.0:
+                s = P0[k]
+                for j in range(15):
+                    r[j] += f * s[j]
+    Qd = np.zeros((15, 15))
+    for i in range(15):
+        r = Qd[i]
+        for k in range(15):
+            f = T[i, k]
+            s = PhiT[k]
+            for j in range(15):
+                r[j] += f * s[j]
         for j in range(15):
-            f = Phi[j]
-            s = 0.0
-            for k in range(15):
-                s += r[k] * f[k]
-            Qd[i, j] = Pii[i, j] - s
+            r[j] = Pii[i, j] - r[j]
     for i in range(15):
         for j in range(15):
             out[O_PHI + 15 * i + j] = Phi[i, j]
             out[O_QD + 15 * i + j] = 0.5 * (Qd[i, j] + Qd[j, i])
-    P_out = _new_P(P, Pii, Phi)
+    _write_P(P, Pii, Phi, P_out, same)
     # health: asymmetry and a Cholesky factorisation of the IMU block
     asym = 0.0
     for i in range(15):
@@ -211,7 +216,6 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out):
     out[9] = asym
     L = np.zeros((15, 15))
     out[6] = 1.0 if _cholesky_ok(Pii, L) else 0.0
-    return P_out
 
 
 @njit(cache=True, fastmath=_FM)

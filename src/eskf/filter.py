@@ -292,7 +292,10 @@ class Filter:
 
     @property
     def P(self) -> np.ndarray:
-        """Error covariance (15 + 6K, 15 + 6K), a read-only view."""
+        """Error covariance (15 + 6K, 15 + 6K), a read-only view of the live array.
+
+        :meth:`propagate_to` updates the array in place; ``filt.P.copy()`` keeps a snapshot.
+        """
         v = self._P.view()
         v.flags.writeable = False
         return v
@@ -589,7 +592,10 @@ class Filter:
         """Propagate the state and covariance to ``t`` [s, IMU clock] over the buffered samples.
 
         The IMU is interpolated at both ends with the propagator's sample model; the IMU block and
-        its cross-covariance with the clones are propagated (the clone block is unchanged).
+        its cross-covariance with the clones are propagated (the clone block is unchanged) in place:
+        the filter's covariance array is updated, not replaced (no copy of the (15 + 6K)² matrix per
+        camera interval), so :attr:`P` and the ``P`` of earlier results are views of the live
+        covariance — copy them to keep a snapshot.
 
         Returns
         -------
@@ -616,10 +622,9 @@ class Filter:
         sl = slice(plan.i0, plan.i1)
         res = self.propagator.propagate(
             self._state, self._P, bt[sl], bu[sl, :3], bu[sl, 3:], t_end=t,
-            extrapolation_limit=self._extrapolation_limit(plan),
+            extrapolation_limit=self._extrapolation_limit(plan), out=self._P,
         )
         self._state = res.state
-        self._P = res.P
         c = self._counters
         c.propagations += 1
         c.gaps += res.n_gaps

@@ -24,7 +24,7 @@ own covariance bookkeeping.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -48,8 +48,6 @@ __all__ = [
 logger = logging.getLogger("eskf")
 
 _EMPTY1 = np.empty(0)
-# propagate(): calls with more samples run as prepare / kernel / finish (see _propagate_split)
-_ONE_CALL_MAX = 32
 _HEALTH_PD = CovarianceHealth(True, float("nan"), 0.0, ())
 _EMPTY2 = np.empty((0, 0))
 _EMPTY3 = np.empty((0, 0, 0))
@@ -130,6 +128,18 @@ class PropagationResult:
     max_dt: float
     health: CovarianceHealth | None
     history: PropagationHistory | None = None
+
+
+_RESULT_SET = tuple(PropagationResult.__dict__[f.name].__set__ for f in fields(PropagationResult))
+
+
+def _result(*values) -> PropagationResult:
+    """``PropagationResult(*values)`` (all fields, in order) without the frozen dataclass's per-field
+    ``object.__setattr__`` (~3 µs of a ~25 µs VIO call)."""
+    r = object.__new__(PropagationResult)
+    for s, v in zip(_RESULT_SET, values, strict=True):
+        s(r, v)
+    return r
 
 
 @dataclass(frozen=True, slots=True)
@@ -220,6 +230,15 @@ def prepare_samples(t, omega_m, accel_m) -> PreparedSamples:
         idx = np.flatnonzero(keep)
         return PreparedSamples(t[keep], w[keep], a[keep], n_dup, idx)
     return PreparedSamples(t, w, a, 0, np.arange(n))
+
+
+def _check_out(out, shape) -> None:
+    """``out`` of :meth:`Propagator.propagate`: a writable C-contiguous float64 array of ``shape``."""
+    if not isinstance(out, np.ndarray) or out.dtype != np.float64 or out.shape != shape:
+        got = f"{type(out).__name__} {getattr(out, 'dtype', '')} {getattr(out, 'shape', '')}"
+        raise ValueError(f"out must be a float64 array of shape {shape}, got {got}")
+    if not (out.flags.c_contiguous and out.flags.writeable):
+        raise ValueError("out must be C-contiguous and writable")
 
 
 def _c(x: np.ndarray) -> np.ndarray:
@@ -440,7 +459,8 @@ class Propagator:
 
     # ------------------------------------------------------------- propagation
     def propagate(
-        self, state: NominalState, P, t, omega_m, accel_m, t_end=None, return_history=False, extrapolation_limit=None
+        self, state: NominalState, P, t, omega_m, accel_m, t_end=None, return_history=False, extrapolation_limit=None,
+        out=None,
     ):
         """Propagate nominal state and covariance from ``state.t`` to ``t_end``.
 
@@ -462,6 +482,12 @@ class Propagator:
             Also return per-node states and the IMU covariance diagonal (or full block).
         extrapolation_limit : float, optional
             Overrides the propagator's ``extrapolation_limit`` [s] for this call.
+        out : numpy.ndarray, optional
+            Where to write the propagated covariance (float64, C-contiguous, writable, P's shape);
+            it may be ``P`` itself: the update is then in place and touches only the IMU rows and
+            columns (the clone block stays as it is: no copy of the whole matrix, which is most of
+            the cost of a short call with many clones). Default: a new array. ``result.P`` is
+            ``out``. On an error nothing is written.
 
         Returns
         -------
@@ -470,11 +496,13 @@ class Propagator:
         P = np.asarray(P, dtype=float)
         if P.ndim != 2 or P.shape[0] != P.shape[1]:
             raise ValueError(f"P must be square, got shape {P.shape}")
+        if out is not None:
+            _check_out(out, P.shape)
         K = n_clones(P.shape[0])
         if self._fast is None:
             self._fast_params()
         if self._call:
-            return self._propagate_call(state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit)
+            return self._propagate_call(state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit, out)
         tau, U0, Um, U1, n_used, n_dup, n_gaps, max_dt = self._prepare(
             state.t, t_end, t, omega_m, accel_m, extrapolation_limit
         )
@@ -486,7 +514,12 @@ class Propagator:
         Qd_acc = P_ii - Phi_acc @ P_ii0 @ Phi_acc.T
 
         new_state = NominalState._trusted(q, np.array(state.bg), v, np.array(state.ba), p, tau[-1])
-        P_out = P.copy()
+        if out is None:
+            P_out = P.copy()
+        else:
+            P_out = out
+            if out is not P:
+                P_out[IMU_DIM:, IMU_DIM:] = P[IMU_DIM:, IMU_DIM:]
         P_out[:IMU_DIM, :IMU_DIM] = P_ii
         if K:
             P_out[:IMU_DIM, IMU_DIM:] = cross
@@ -551,7 +584,7 @@ class Propagator:
             self.nodes(t0, t_end, samples, extrapolation_limit)
         raise AssertionError(f"compiled preparation disagrees with the reference (status {status})")
 
-    def _propagate_call(self, state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit):
+    def _propagate_call(self, state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit, P_out):
         """:meth:`propagate` in one compiled call (:func:`eskf._fast_call.propagate_call`)."""
         t, w, a, x, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
         mod = self._call_mod
@@ -566,10 +599,11 @@ class Propagator:
         else:
             ipar = self._ipar
             hist = (_EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
-        if t.shape[0] <= _ONE_CALL_MAX:
-            P_out = mod.propagate_call(t, w, a, x, _c(P), fpar, ipar, out, *hist)
-        else:
-            P_out = self._propagate_split(t, w, a, x, _c(P), fpar, ipar, out, hist)
+        same = P_out is P
+        P = _c(P)
+        if P_out is None:
+            P_out = np.empty_like(P)
+        mod.propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, *hist)
         status, _, n_dup, n_used, n_gaps, _, chol_ok, M, max_dt, asym = out[:10].tolist()
         if status:
             self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
@@ -583,9 +617,9 @@ class Propagator:
                 P_out[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
                 where=f"after propagation to t={t_end!r} s", exact=True,
             )
-        o = mod.O_X
-        new_state = NominalState._trusted(out[o:o + 4], out[o + 4:o + 7], out[o + 7:o + 10], out[o + 10:o + 13],
-                                          out[o + 13:o + 16], t_end)
+        xs = out[mod.O_X:mod.O_X + 16]
+        xs.flags.writeable = False
+        new_state = NominalState._packed(xs, t_end)
         history = None
         if return_history:
             M = int(M)
@@ -595,40 +629,11 @@ class Propagator:
                 ba=np.broadcast_to(state.ba, (M, 3)).copy(), p=hp, P_diag=hPd,
                 P=hP if rec == 2 else None,
             )
-        return PropagationResult(
-            state=new_state,
-            P=P_out,
-            Phi=out[mod.O_PHI:mod.O_QD].reshape(IMU_DIM, IMU_DIM),
-            Qd=out[mod.O_QD:mod.N_OUT].reshape(IMU_DIM, IMU_DIM),
-            n_samples_used=int(n_used),
-            n_steps=int(M) - 1,
-            n_duplicates=int(n_dup),
-            n_gaps=int(n_gaps),
-            max_dt=max_dt,
-            health=health,
-            history=history,
+        return _result(  # the fields in order (see PropagationResult)
+            new_state, P_out, out[mod.O_PHI:mod.O_QD].reshape(IMU_DIM, IMU_DIM),
+            out[mod.O_QD:mod.N_OUT].reshape(IMU_DIM, IMU_DIM), int(n_used), int(M) - 1, int(n_dup),
+            int(n_gaps), max_dt, health, history,
         )
-
-    def _propagate_split(self, t, w, a, x, P, fpar, ipar, out, hist):
-        """:func:`eskf._fast_call.propagate_call` as three compiled calls (prepare, kernel, finish).
-
-        Same arithmetic. For long calls: inlined into the one-call function the kernel runs ~30 %
-        slower per sample (LLVM optimises the large merged function less well), while the two extra
-        dispatches (~2 µs) only matter for short (VIO) calls.
-        """
-        mod = self._call_mod
-        tau, U0, Um, U1, ok, q, bg, v, ba, p, P0 = mod.prepare_call(t, w, a, x, P, fpar, ipar, out)
-        if not ok:
-            return np.empty((0, 0))
-        record = int(ipar[3])
-        htau, hq, hv, hp, hPd, hP = hist
-        if record:
-            htau[: tau.shape[0]] = tau
-        _fast, qc, wG, _, _, gvec, gpar, method, hold, _ = self._fast
-        Pii = P0.copy()
-        Phi = _fast._run_local(tau, U0, Um, U1, q, v, p, bg, ba, Pii, qc, wG, gvec, gpar, method, hold,
-                               record, hq, hv, hp, hPd, hP)
-        return mod.finish_call(x, P, P0, Pii, Phi, q, v, p, out)
 
     def _fast_params(self):
         """The kernel's static arguments, or ``False`` when the reference loop must run."""

@@ -163,6 +163,27 @@ class NominalState:
         return self
 
     @classmethod
+    def _packed(cls, x: np.ndarray, t: float) -> NominalState:
+        """From a read-only float64 ``x (16,) = [q, bg, v, ba, p]`` the library produced (unit ``q``).
+
+        Internal fast path of the propagator: the fields are views of ``x`` (read-only, as views of
+        a read-only array); no validation, no copies.
+        """
+        self = object.__new__(cls)
+        q = x[0:4]
+        if q[3] < 0.0:
+            q = -q
+            q.setflags(write=False)
+        sq, sbg, sv, sba, sp, st = _NOMINAL_SET
+        sq(self, q)
+        sbg(self, x[4:7])
+        sv(self, x[7:10])
+        sba(self, x[10:13])
+        sp(self, x[13:16])
+        st(self, float(t))
+        return self
+
+    @classmethod
     def identity(cls, t: float = 0.0) -> NominalState:
         """State at rest at the origin with identity attitude and zero biases."""
         return cls(q=np.array([0.0, 0.0, 0.0, 1.0]), t=t)
@@ -222,6 +243,10 @@ class NominalState:
         return np.concatenate(
             [dtheta, self.bg - other.bg, self.v - other.v, self.ba - other.ba, self.p - other.p]
         )
+
+
+# slot setters of NominalState (bypass the frozen __setattr__ in NominalState._packed)
+_NOMINAL_SET = tuple(NominalState.__dict__[name].__set__ for name in ("q", "bg", "v", "ba", "p", "t"))
 
 
 @dataclass(frozen=True, slots=True)
