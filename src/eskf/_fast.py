@@ -791,10 +791,8 @@ _CO, _XLIM = _series_tables()
 
 # 3×3 blocks of the workspace wsp (K, 3, 3)
 _B, _D, _U, _V, _R, _J1, _J2, _PTG, _PVT, _PVG, _PVA, _PPT, _PPG, _PPA, _BJ3, _BJ4 = range(16)
-_G0, _G1, _G2, _SA, _SR, _TMP, _TMP2 = range(16, 23)
-_NWSP = 23
-# Φ_acc blocks (acc (8, 3, 3)): θθ, θbg, vθ, vbg, vba, pθ, pbg, pba (pv = t I, bias rows identity)
-_AR, _AX, _AY1, _AY2, _AY3, _AZ1, _AZ2, _AZ3 = range(8)
+_G0, _G1, _G2, _SA, _SR, _TMP = range(16, 22)
+_NWSP = 22
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -821,15 +819,6 @@ def _bcomb(wsp, k, c0, c1, c2):
     for i in range(3):
         for j in range(3):
             wsp[k, i, j] = c0 * wsp[_B, i, j] - c1 * wsp[_U, i, j] + c2 * wsp[_V, i, j]
-
-
-@njit(cache=True, fastmath=_FM, inline="always")
-def _mm3(X, ix, Y, iy, Z, iz):
-    """Z[iz] = X[ix] @ Y[iy] (3×3 blocks of 3-d arrays; Z[iz] must differ from the inputs)."""
-    for i in range(3):
-        a0, a1, a2 = X[ix, i, 0], X[ix, i, 1], X[ix, i, 2]
-        for j in range(3):
-            Z[iz, i, j] = a0 * Y[iy, 0, j] + a1 * Y[iy, 1, j] + a2 * Y[iy, 2, j]
 
 
 @njit(cache=True, fastmath=_FM)
@@ -1055,50 +1044,67 @@ def _local_update(Pw, T, Tt, Qw, wsp, acc, h):
     _acc_update(acc, wsp, h)
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, inline="always")
 def _acc_update(acc, wsp, h):
-    """Φ_acc blocks ← Φ Φ_acc (the product keeps Φ's block pattern; pv is t I, kept by the caller)."""
-    # the new p and v rows use the old θ rows, so update bottom-up, in place
+    """Φ_acc ← Φ Φ_acc on its non-trivial blocks (the product keeps Φ's pattern; pv is t I, kept by the
+    caller). ``acc`` (96,): rows θ0..2, v0..2, p0..2 of the θ and b_g columns, 8 apart (two unused),
+    then the v-b_a and p-b_a blocks (3×3 each, at 72 and 81); each row update is one loop over the
+    eight columns. The new p and v rows use the old θ and v rows, so p, v, θ in that order, in place.
+    """
     for i in range(3):
         t0, t1, t2 = wsp[_PPT, i, 0], wsp[_PPT, i, 1], wsp[_PPT, i, 2]
-        s0, s1, s2 = wsp[_PVT, i, 0], wsp[_PVT, i, 1], wsp[_PVT, i, 2]
+        o = 48 + 8 * i
+        u = 24 + 8 * i
+        for j in range(8):
+            acc[o + j] += h * acc[u + j] + t0 * acc[j] + t1 * acc[8 + j] + t2 * acc[16 + j]
         for j in range(3):
-            ar0, ar1, ar2 = acc[_AR, 0, j], acc[_AR, 1, j], acc[_AR, 2, j]
-            ax0, ax1, ax2 = acc[_AX, 0, j], acc[_AX, 1, j], acc[_AX, 2, j]
-            y1 = acc[_AY1, i, j]
-            y2 = acc[_AY2, i, j]
-            y3 = acc[_AY3, i, j]
-            acc[_AZ1, i, j] += t0 * ar0 + t1 * ar1 + t2 * ar2 + h * y1
-            acc[_AZ2, i, j] += t0 * ax0 + t1 * ax1 + t2 * ax2 + wsp[_PPG, i, j] + h * y2
-            acc[_AZ3, i, j] += h * y3 + wsp[_PPA, i, j]
-            acc[_AY1, i, j] = y1 + s0 * ar0 + s1 * ar1 + s2 * ar2
-            acc[_AY2, i, j] = y2 + s0 * ax0 + s1 * ax1 + s2 * ax2 + wsp[_PVG, i, j]
-            acc[_AY3, i, j] = y3 + wsp[_PVA, i, j]
-    _mm3(wsp, _R, acc, _AX, wsp, _TMP)
-    _mm3(wsp, _R, acc, _AR, wsp, _TMP2)
+            acc[o + 3 + j] += wsp[_PPG, i, j]
+            acc[81 + 3 * i + j] += h * acc[72 + 3 * i + j] + wsp[_PPA, i, j]
+    for i in range(3):
+        s0, s1, s2 = wsp[_PVT, i, 0], wsp[_PVT, i, 1], wsp[_PVT, i, 2]
+        o = 24 + 8 * i
+        for j in range(8):
+            acc[o + j] += s0 * acc[j] + s1 * acc[8 + j] + s2 * acc[16 + j]
+        for j in range(3):
+            acc[o + 3 + j] += wsp[_PVG, i, j]
+            acc[72 + 3 * i + j] += wsp[_PVA, i, j]
+    r00, r01, r02 = wsp[_R, 0, 0], wsp[_R, 0, 1], wsp[_R, 0, 2]
+    r10, r11, r12 = wsp[_R, 1, 0], wsp[_R, 1, 1], wsp[_R, 1, 2]
+    r20, r21, r22 = wsp[_R, 2, 0], wsp[_R, 2, 1], wsp[_R, 2, 2]
+    for j in range(8):
+        a0, a1, a2 = acc[j], acc[8 + j], acc[16 + j]
+        acc[j] = r00 * a0 + r01 * a1 + r02 * a2
+        acc[8 + j] = r10 * a0 + r11 * a1 + r12 * a2
+        acc[16 + j] = r20 * a0 + r21 * a1 + r22 * a2
     for i in range(3):
         for j in range(3):
-            acc[_AX, i, j] = wsp[_TMP, i, j] + wsp[_PTG, i, j]
-            acc[_AR, i, j] = wsp[_TMP2, i, j]
+            acc[8 * i + 3 + j] += wsp[_PTG, i, j]
+
+
+@njit(cache=True, fastmath=_FM)
+def _acc_init():
+    """Φ_acc = I in the layout of :func:`_acc_update`."""
+    acc = np.zeros(96)
+    for i in range(3):
+        acc[9 * i] = 1.0
+    return acc
 
 
 @njit(cache=True, fastmath=_FM)
 def _acc_dense(acc, t, out):
-    """The 15×15 Φ_acc from its blocks."""
+    """The 15×15 Φ_acc from its blocks (layout of :func:`_acc_update`)."""
     for i in range(15):
         for j in range(15):
             out[i, j] = 0.0
         out[i, i] = 1.0
     for i in range(3):
+        for j in range(6):
+            out[i, j] = acc[8 * i + j]
+            out[6 + i, j] = acc[24 + 8 * i + j]
+            out[12 + i, j] = acc[48 + 8 * i + j]
         for j in range(3):
-            out[i, j] = acc[_AR, i, j]
-            out[i, 3 + j] = acc[_AX, i, j]
-            out[6 + i, j] = acc[_AY1, i, j]
-            out[6 + i, 3 + j] = acc[_AY2, i, j]
-            out[6 + i, 9 + j] = acc[_AY3, i, j]
-            out[12 + i, j] = acc[_AZ1, i, j]
-            out[12 + i, 3 + j] = acc[_AZ2, i, j]
-            out[12 + i, 9 + j] = acc[_AZ3, i, j]
+            out[6 + i, 9 + j] = acc[72 + 3 * i + j]
+            out[12 + i, 9 + j] = acc[81 + 3 * i + j]
         out[12 + i, 6 + i] = t
 
 
@@ -1177,9 +1183,7 @@ def _run_local(
     M = tau.shape[0]
     wk = np.zeros((16, 4))
     wsp = np.zeros((_NWSP, 3, 3))
-    acc = np.zeros((8, 3, 3))
-    for i in range(3):
-        acc[_AR, i, i] = 1.0
+    acc = _acc_init()
     ser = np.zeros(_NSER)
     Pf = np.zeros(256)  # flat 16×16 (see _phi_rows); Pw, Qw: 2-d views of the same memory
     Pw = Pf.reshape(16, 16)
@@ -1263,9 +1267,7 @@ def _local_dense(Bb, Db, w, qc, h, Phi, Qd):
     wsp = np.zeros((_NWSP, 3, 3))
     ser = np.zeros(_NSER)
     Qw = np.zeros((16, 16))
-    acc = np.zeros((8, 3, 3))
-    for i in range(3):
-        acc[_AR, i, i] = 1.0
+    acc = _acc_init()
     for i in range(3):
         for j in range(3):
             wsp[_B, i, j] = Bb[i, j]
