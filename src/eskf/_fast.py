@@ -1175,31 +1175,45 @@ def _rk4_local(q, v, p, bg, ba, u0, um, u1, dt, gvec):
     q[3] = s / n
 
 
+# workspace layout of _run_local (offsets in float64)
+_W_WSP = 1024
+_W_ACC = -(-(_W_WSP + 9 * _NWSP) // 8) * 8  # rounded up to 8
+_W_SER = _W_ACC + 96
+_W_WK = _W_SER + 32  # _NSER <= 32
+_W_33 = _W_WK + 64
+_W_SIZE = _W_33 + 54
+
+
 @njit(cache=True, fastmath=_FM)
 def _run_local(
     tau, U0, Um, U1, q, v, p, bg, ba, P, qc, wG, gvec, gpar, method, hold, record, hq, hv, hp, hPd, hP,
 ):
     """run_kernel for a non-rotating frame with constant gravity, Φ = expm, isotropic gyro noise."""
     M = tau.shape[0]
-    wk = np.zeros((16, 4))
-    wsp = np.zeros((_NWSP, 3, 3))
-    acc = _acc_init()
-    ser = np.zeros(_NSER)
-    Pf = np.zeros(256)  # flat 16×16 (see _phi_rows); Pw, Qw: 2-d views of the same memory
+    # one zeroed workspace, cut into views (one allocation per call: short VIO calls pay ~1 µs less);
+    # the four flat 16×16 arrays first (64-byte offsets, see _phi_rows)
+    work = np.zeros(_W_SIZE)
+    Pf = work[0:256]  # Pw, Qw: 2-d views of the same memory
     Pw = Pf.reshape(16, 16)
-    T = np.zeros(256)
-    Tt = np.zeros(256)
-    Qf = np.zeros(256)
+    T = work[256:512]
+    Tt = work[512:768]
+    Qf = work[768:1024]
     Qw = Qf.reshape(16, 16)
+    wsp = work[_W_WSP:_W_WSP + 9 * _NWSP].reshape(_NWSP, 3, 3)
+    acc = work[_W_ACC:_W_ACC + 96]
+    for i in range(3):
+        acc[9 * i] = 1.0  # Φ_acc = I (layout of _acc_update)
+    ser = work[_W_SER:_W_SER + _NSER]
+    wk = work[_W_WK:_W_WK + 64].reshape(16, 4)
+    C = work[_W_33:_W_33 + 9].reshape(3, 3)
+    M0 = work[_W_33 + 9:_W_33 + 18].reshape(3, 3)
+    CT0 = work[_W_33 + 18:_W_33 + 27].reshape(3, 3)
+    GR = work[_W_33 + 27:_W_33 + 36].reshape(3, 3)
+    M1 = work[_W_33 + 36:_W_33 + 45].reshape(3, 3)
+    CT1 = work[_W_33 + 45:_W_33 + 54].reshape(3, 3)
     for i in range(15):
         for j in range(15):
             Pw[i, j] = P[i, j]
-    C = np.zeros((3, 3))
-    M0 = np.zeros((3, 3))
-    CT0 = np.zeros((3, 3))
-    GR = np.zeros((3, 3))
-    M1 = np.zeros((3, 3))
-    CT1 = np.zeros((3, 3))
     if record:
         hq[0, :] = q
         hv[0, :] = v

@@ -70,20 +70,32 @@ def _write_P(P, Pii, Phi, P_out, same):
     """``P_out`` ← ``P`` with the IMU block replaced by ``Pii`` and the cross blocks by ``Φ P_IC``.
 
     ``same``: ``P_out`` is ``P`` (in place: the clone block is left as it is). The cross block is
-    formed in a buffer first, so the in-place update never reads a row it has overwritten; its rows
-    are combinations of P's rows (vectorised over the columns), skipping Φ's zero entries.
+    formed in a buffer first, so the in-place update never reads a row it has overwritten.
     """
     n = P.shape[0]
     m = n - 15
-    C = np.zeros((15, m))
-    for i in range(15):
-        c = C[i]
-        for k in range(15):
-            f = Phi[i, k]
-            if f != 0.0:
-                r = P[k]
-                for j in range(m):
-                    c[j] += f * r[15 + j]
+    C = np.empty((15, m))
+    # register accumulator over k (see finish_call), over Φ's non-zero columns only: θ rows see
+    # θ, b_g (6), v rows θ … b_a (12), p rows all; the bias rows of Φ are unit rows
+    for i in range(3):
+        for j in range(m):
+            s = 0.0
+            for k in range(6):
+                s += Phi[i, k] * P[k, 15 + j]
+            C[i, j] = s
+        for j in range(m):
+            s = 0.0
+            for k in range(12):
+                s += Phi[6 + i, k] * P[k, 15 + j]
+            C[6 + i, j] = s
+        for j in range(m):
+            s = 0.0
+            for k in range(15):
+                s += Phi[12 + i, k] * P[k, 15 + j]
+            C[12 + i, j] = s
+        for j in range(m):
+            C[3 + i, j] = P[3 + i, 15 + j]
+            C[9 + i, j] = P[9 + i, 15 + j]
     for i in range(15):
         o = P_out[i]
         for j in range(15):
@@ -126,12 +138,15 @@ def _prepare(t, w, a, fpar, model, gap, gap_is_error, out):
 
 @njit(cache=True)
 def _unpack(x, fpar):
-    """Copies of the state ``x = [q, bg, v, ba, p]`` and the frame parameters packed in ``fpar``."""
-    return (x[0:4].copy(), x[4:7].copy(), x[7:10].copy(), x[10:13].copy(), x[13:16].copy(),
-            fpar[16:19].copy(), fpar[19:22].copy(), fpar[22:25].copy())
+    """Views of the state ``x = [q, bg, v, ba, p]`` and of the frame parameters packed in ``fpar``.
+
+    The kernels update q, v and p in place, so ``x`` is the call's working state (the propagator
+    builds a new one for every call).
+    """
+    return x[0:4], x[4:7], x[7:10], x[10:13], x[13:16], fpar[16:19], fpar[19:22], fpar[22:25]
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, nogil=True)
 def propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp, hPd, hP):
     """The compiled part of one local-frame propagation, the new covariance into ``P_out`` (n×n).
 
@@ -152,7 +167,7 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp
         for k in range(M):
             htau[k] = tau[k]
     q, bg, v, ba, p, wG, gvec, gpar = _unpack(x, fpar)
-    qc = fpar[4:16].copy()
+    qc = fpar[4:16]
     P0 = np.empty((15, 15))
     for i in range(15):
         for j in range(15):
@@ -176,35 +191,34 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
         out[O_X + 7 + i] = v[i]
         out[O_X + 10 + i] = x[10 + i]
         out[O_X + 13 + i] = p[i]
-    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised; rows of Φ P0 and of (Φ P0) Φᵀ as combinations
-    # of rows of P0 and of Φᵀ (vectorised over the columns, Φ's zeros skipped)
-    T = np.zeros((15, 15))
-    PhiT = np.empty((15, 15))
+    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised. Each product as out[i, j] = Σ_k X[i, k] Y[k, j]
+    # with a register accumulator: the fixed-length k loop unrolls and the j loop (padded to 16)
+    # vectorises (row updates in memory, r[:] += f * s[:], run ~3x slower: aliasing checks)
+    wf = np.zeros(1024)  # one zeroed workspace: P0, Φᵀ, T = Φ P0, S = Φ P0 Φᵀ (15×16 each)
+    A = wf[0:240].reshape(15, 16)
+    PhiT = wf[256:496].reshape(15, 16)
+    T = wf[512:752].reshape(15, 16)
+    S = wf[768:1008].reshape(15, 16)
     for i in range(15):
         for j in range(15):
+            A[i, j] = P0[i, j]
             PhiT[i, j] = Phi[j, i]
     for i in range(15):
-        r = T[i]
-        for k in range(15):
-            f = Phi[i, k]
-            if f != 0.0:
-                s = P0[k]
-                for j in range(15):
-                    r[j] += f * s[j]
-    Qd = np.zeros((15, 15))
+        for j in range(16):
+            s = 0.0
+            for k in range(15):
+                s += Phi[i, k] * A[k, j]
+            T[i, j] = s
     for i in range(15):
-        r = Qd[i]
-        for k in range(15):
-            f = T[i, k]
-            s = PhiT[k]
-            for j in range(15):
-                r[j] += f * s[j]
-        for j in range(15):
-            r[j] = Pii[i, j] - r[j]
+        for j in range(16):
+            s = 0.0
+            for k in range(15):
+                s += T[i, k] * PhiT[k, j]
+            S[i, j] = s
     for i in range(15):
         for j in range(15):
             out[O_PHI + 15 * i + j] = Phi[i, j]
-            out[O_QD + 15 * i + j] = 0.5 * (Qd[i, j] + Qd[j, i])
+            out[O_QD + 15 * i + j] = 0.5 * ((Pii[i, j] - S[i, j]) + (Pii[j, i] - S[j, i]))
     _write_P(P, Pii, Phi, P_out, same)
     # health: asymmetry and a Cholesky factorisation of the IMU block
     asym = 0.0
@@ -214,11 +228,10 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
             if d > asym:
                 asym = d
     out[9] = asym
-    L = np.zeros((15, 15))
-    out[6] = 1.0 if _cholesky_ok(Pii, L) else 0.0
+    out[6] = 1.0 if _cholesky_ok(Pii, wf[0:225].reshape(15, 15)) else 0.0  # (A no longer needed)
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, nogil=True)
 def predict_call(t, w, a, x, fpar, ipar, out):
     """Nominal state only, into ``out[O_X:O_X + 16]`` (status etc. as :func:`propagate_call`)."""
     tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], ipar[4] != 0, out)
