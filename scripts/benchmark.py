@@ -320,16 +320,18 @@ def main(argv=None):
     calls = 100 if args.quick else 300
     starts = 400 + 10 * np.arange(calls)
     # one camera interval: state at a sample, camera 10 samples later + 2.5 ms (between samples)
-    VT = {"eskf30": [], "eskf0": [], "gtsam": [], "gtsam_lean": []}
+    VT = {"eskf30_inplace": [], "eskf30": [], "eskf0_inplace": [], "eskf0": [], "gtsam": [], "gtsam_lean": []}
 
     vstates = {int(s): traj.state_at(rec_v.t[int(s)]) for s in starts}
 
-    def vio_eskf(Pm):
+    def vio_eskf(Pm, inplace=False):
+        out = Pm if inplace else None  # in place (out=P): what eskf.Filter does; Pm is a working copy
         for s in starts:
             s = int(s)
             stv = vstates[s]
             sl = slice(s - 1, s + 13)
-            prop.propagate(stv, Pm, rec_v.t[sl], rec_v.omega_m[sl], rec_v.accel_m[sl], t_end=rec_v.t[s + 10] + 0.0025)
+            prop.propagate(stv, Pm, rec_v.t[sl], rec_v.omega_m[sl], rec_v.accel_m[sl], t_end=rec_v.t[s + 10] + 0.0025,
+                           out=out)
 
     def vio_gtsam():
         for s in starts:
@@ -345,10 +347,16 @@ def main(argv=None):
         gtsam_lean_run(params, lean_in, starts)
 
     P15 = Pbig[:15, :15].copy()
+    Pw30, Pw0 = Pbig.copy(), P15.copy()
     vio_eskf(Pbig)
+    vio_eskf(Pw30, True)
     for _ in range(R):
+        dt_, _ = timed(lambda: vio_eskf(Pw30, True))
+        VT["eskf30_inplace"].append(dt_ / calls)
         dt_, _ = timed(lambda: vio_eskf(Pbig))
         VT["eskf30"].append(dt_ / calls)
+        dt_, _ = timed(lambda: vio_eskf(Pw0, True))
+        VT["eskf0_inplace"].append(dt_ / calls)
         dt_, _ = timed(lambda: vio_eskf(P15))
         VT["eskf0"].append(dt_ / calls)
         if gtsam is not None:
@@ -380,13 +388,17 @@ def main(argv=None):
     lines.append("| contender | µs per interval | × GTSAM (speed-up) |")
     lines.append("|---|---:|---:|")
     g = vio.get("gtsam")
-    for key, label in (("eskf30", "eskf, 30 clones (P 195×195)"), ("eskf0", "eskf, no clones (P 15×15)"),
+    for key, label in (("eskf30_inplace", "eskf, 30 clones (P 195×195), in place (`out=P`, as `Filter`)"),
+                       ("eskf30", "eskf, 30 clones, new P returned"),
+                       ("eskf0_inplace", "eskf, no clones (P 15×15), in place"),
+                       ("eskf0", "eskf, no clones, new P returned"),
                        ("gtsam", "GTSAM 10 × integrateMeasurement + predict"),
                        ("gtsam_lean", "GTSAM, NavState and Δt prepared outside the timing")):
         if key in vio:
             lines.append(f"| {label} | {vio[key]:.1f} | {'' if g is None else f'{g / vio[key]:.2f}'} |")
     lines.append("")
-    lines.append(f"30 clones / no clones: {vio['eskf30'] / vio['eskf0']:.2f}×")
+    lines.append(f"30 clones / no clones: {vio['eskf30_inplace'] / vio['eskf0_inplace']:.2f}× in place, "
+                 f"{vio['eskf30'] / vio['eskf0']:.2f}× with a new P")
     lines.append("")
     lines.append("## Accuracy against the analytic truth (noise-free simulated figure-eight)")
     lines.append("")

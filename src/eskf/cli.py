@@ -13,6 +13,7 @@ import logging
 import os
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["main", "build_parser"]
@@ -336,12 +337,33 @@ def _initial_state(args, cfg, stream, t0_ns, time_unit):
     return st, "configuration initial_state", None
 
 
+_BLOCK = 8192  # IMU samples per parsed chunk and per propagation call of ``propagate``
+
+
+@contextmanager
+def _short_gil_switch(interval_s: float = 2e-4):
+    """A short GIL switch interval while the worker threads of ``propagate`` run.
+
+    When a compiled call returns, the propagation thread waits for the GIL; a worker busy in
+    Python keeps it for the whole switch interval (5 ms by default), ~2 ms per block on average.
+    """
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
 def cmd_propagate(args) -> int:
+    from contextlib import closing
+
     import numpy as np
 
     from eskf.config import load_config
     from eskf.errors import ConfigError, InputError
     from eskf.io._atomic import AtomicOutputs, check_outputs_distinct
+    from eskf.io._background import BackgroundCalls, prefetch
     from eskf.io._text import summarize_junk
     from eskf.io.pipeline import propagate_stream
     from eskf.io.validate import StreamCounters, validate_chunks
@@ -426,16 +448,19 @@ def cmd_propagate(args) -> int:
         rrd_tmp = outs.path(args.rrd) if args.rrd else None
         try:
 
-            def on_output(batch):
+            def write_batch(batch):
                 writer.write(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.bg, batch.ba, batch.P_diag)
                 if cov is not None:
                     cov.write(batch.t_ns, batch.P if args.covariance_kind == "full" else batch.P_diag)
+
+            def on_output(batch):
+                writes.submit(batch)  # the batch's arrays are not reused by the pipeline
                 if keep:
                     kept.append(batch)
                     kept_pp.append(batch.P[:, 12:15, 12:15].copy())
 
             chunks = validate_chunks(
-                stream.chunks(4096),
+                stream.chunks(_BLOCK),
                 stream.path,
                 duplicates=cfg.propagation.duplicates,
                 gap_threshold_s=cfg.gap_threshold_s(),
@@ -443,12 +468,20 @@ def cmd_propagate(args) -> int:
                 time_unit=time_unit,
                 counters=counters,
             )
-            with _single_thread_blas():
+            # reading and parsing (ahead) and formatting and writing (behind) run in two worker
+            # threads, overlapping with the propagation (compiled code on all three releases the GIL);
+            # order, errors (file and line) and bounded memory are kept (eskf.io._background)
+            with (
+                _single_thread_blas(),
+                _short_gil_switch(),
+                closing(prefetch(chunks, depth=2)) as chunks_ahead,
+                BackgroundCalls(write_batch, depth=4) as writes,
+            ):
                 summ = propagate_stream(
                     prop,
                     state0,
                     P0,
-                    chunks,
+                    chunks_ahead,
                     t0_ns,
                     t1_ns,
                     every=args.every,
@@ -456,6 +489,7 @@ def cmd_propagate(args) -> int:
                     covariance="full" if keep or (args.covariance and args.covariance_kind == "full") else "diag",
                     on_output=on_output,
                     progress=lambda f: bar.update(f if f is not None else stream.progress),
+                    block=_BLOCK,
                     path=stream.path,
                 )
             bar.close()
