@@ -262,6 +262,108 @@ def test_log_trajectory_decimates_geometry_keeps_series(tmp_path):
     np.testing.assert_allclose(strip[-1], p[-1], **F32)
 
 
+def chunk_rows(path, entity) -> list[int]:
+    """Rows of each temporal chunk of ``entity`` in the file, in file order."""
+    from rerun.chunk import RrdReader
+
+    return [
+        ch.to_record_batch().num_rows
+        for ch in RrdReader(str(path)).stream()
+        if ch.entity_path.lstrip("/") == entity and "imu_time" in ch.to_record_batch().schema.names
+    ]
+
+
+def test_log_trajectory_in_row_blocks(tmp_path, monkeypatch):
+    # full-rate series go out in blocks of _CHUNK_ROWS rows (one chunk each); with blocks of 7,
+    # 40 samples make 6 chunks per entity and the rows read back joined are the same
+    monkeypatch.setattr(rl, "_CHUNK_ROWS", 7)
+    d = make_run(n=40, seed=4)
+    truth = {"t_ns": d["t_ns"], "q_IG": d["q"], "p_G": d["p"] + [0.0, 0.5, 0.0], "v_G": d["v"]}
+    path = tmp_path / "blocks.rrd"
+    rl.log_trajectory(
+        path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], d["P"], truth=truth
+    )
+    rec = read_rrd(path)
+    diag = np.einsum("nii->ni", d["P"])
+    for entity in (rl.EST_POSE, rl.TRUTH_POSE, rl.PLOT_VELOCITY, rl.PLOT_ERR_POSITION):
+        assert chunk_rows(path, entity) == [7, 7, 7, 7, 7, 5], entity
+        np.testing.assert_array_equal(rec[entity]["t"], d["t_ns"])  # exact, in order
+    np.testing.assert_allclose(stacked(rec[rl.EST_POSE], "Transform3D:translation"), d["p"], **F32)
+    np.testing.assert_allclose(stacked(rec[rl.EST_POSE], "Transform3D:quaternion"), d["q"], **F32)
+    check_band(rec[rl.PLOT_VELOCITY], d["v"], diag[:, 6:9])
+    check_band(rec[rl.PLOT_GYRO_BIAS], d["bg"], diag[:, 3:6])
+    check_band(rec[rl.PLOT_ACCEL_BIAS], d["ba"], diag[:, 9:12])
+    check_band(rec[rl.PLOT_ATTITUDE_SIGMA], None, diag[:, 0:3], scale=180 / np.pi)
+    check_band(rec[rl.PLOT_ERR_POSITION], np.tile([0.0, 0.5, 0.0], (40, 1)), diag[:, 12:15])
+    check_band(rec[rl.PLOT_ERR_VELOCITY], np.zeros((40, 3)), diag[:, 6:9])
+    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "Scalars:scalars")
+    np.testing.assert_allclose(ea[:, :3], 0.0, atol=1e-12)
+    np.testing.assert_allclose(ea[:, 3:6], 3 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=1e-12)
+
+
+def test_stored_types_match_rerun_archetypes(tmp_path):
+    # columns built directly as arrow arrays (scalars, stamps, path strips) must have exactly the
+    # types of rerun's own converters: the viewer rejects others (e.g. float32 Scalars)
+    import re
+
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    d = make_run(n=12, seed=6)
+    path = tmp_path / "types.rrd"
+    rl.log_trajectory(path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], d["P"])
+    types = {}
+    for ch in RrdReader(str(path)).stream():
+        schema = ch.to_record_batch().schema
+        entity = re.sub(r"/\d{4}$", "", ch.entity_path.lstrip("/"))  # path chunks: base entity
+        for name in schema.names:
+            types[(entity, name)] = schema.field(name).type
+
+    def rerun_type(columns) -> pa.DataType:
+        return next(iter(columns)).as_arrow_array().type
+
+    strips = rerun_type(rr.LineStrips3D.columns(strips=[d["p"][:2], d["p"][:3]]))
+    assert types[(rl.EST_PATH, "LineStrips3D:strips")] == strips
+    for entity in (rl.PLOT_VELOCITY, rl.PLOT_ATTITUDE_SIGMA):
+        assert types[(entity, "Scalars:scalars")] == rerun_type(rr.Scalars.columns(scalars=[1.0]))
+    for entity in (rl.EST_POSE, rl.PLOT_VELOCITY, rl.EST_PATH, rl.EST_COV):
+        assert types[(entity, "imu_time")] == pa.duration("ns")
+
+
+def test_negative_variance_gives_nan_bounds(tmp_path):
+    d = make_run(n=10, seed=7)
+    diag = np.einsum("nii->ni", d["P"])
+    diag[3, 7] = -1e-9  # v_y variance of sample 3: NaN bounds, value kept
+    diag[5, 12] = -1e-9  # p_x variance of sample 5: no ellipsoid at that sample
+    path = tmp_path / "neg.rrd"
+    rl.log_trajectory(path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], P_diag=diag)
+    rec = read_rrd(path)
+    rows = stacked(rec[rl.PLOT_VELOCITY], "Scalars:scalars")
+    np.testing.assert_array_equal(rows[:, :3], d["v"])
+    assert np.isnan(rows[3, [4, 7]]).all() and np.isfinite(np.delete(rows, [4, 7], 1)[3]).all()
+    assert np.isfinite(np.delete(rows, 3, 0)).all()
+    np.testing.assert_array_equal(rec[rl.EST_COV]["t"], np.delete(d["t_ns"], 5))
+
+
+def test_inputs_can_change_after_log_states(tmp_path):
+    # rerun encodes after send_columns returns: the logger must not hand it the caller's arrays
+    d = make_run(n=30, seed=8)
+    diag = np.einsum("nii->ni", d["P"])
+    args = [d["t_ns"].copy(), d["q"].copy(), d["p"].copy(), d["v"].copy(), d["bg"].copy(),
+            d["ba"].copy(), diag.copy()]  # fmt: skip
+    path = tmp_path / "mutate.rrd"
+    log = rl.RerunLogger(path=path)
+    log.log_states(*args[:6], P_diag=args[6])
+    for a in args:
+        a[...] = 0
+    log.close()
+    rec = read_rrd(path)
+    np.testing.assert_array_equal(rec[rl.EST_POSE]["t"], d["t_ns"])
+    np.testing.assert_allclose(stacked(rec[rl.EST_POSE], "Transform3D:translation"), d["p"], **F32)
+    check_band(rec[rl.PLOT_VELOCITY], d["v"], diag[:, 6:9])
+    check_band(rec[rl.PLOT_GYRO_BIAS], d["bg"], diag[:, 3:6])
+
+
 def test_log_trajectory_truth_errors(tmp_path):
     # truth at 400 Hz, half a sample off the estimate grid; linear motion and constant rate,
     # so that linear interpolation and slerp are exact

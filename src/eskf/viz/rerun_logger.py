@@ -42,8 +42,18 @@ entity                                content
 Each plot entity has one :class:`rerun.Scalars` row per sample holding
 ``[value_x, value_y, value_z, value_x + 3σ_x, …, value_z - 3σ_z]`` (9 scalars; 6 for the
 attitude σ: ``[+3σ_xyz, -3σ_xyz]``), the series named and coloured by a static
-:class:`rerun.SeriesLines`. Scalars are float64 (exact); rerun stores translations,
-quaternions and ellipsoid parameters as float32. A negative variance gives NaN bounds.
+:class:`rerun.SeriesLines`. Scalars are float64 (exact; rerun 0.41 accepts nothing else for
+``Scalars``); rerun stores translations, quaternions and ellipsoid parameters as float32. A
+negative variance gives NaN bounds.
+
+Cost
+----
+Full-rate series (poses, plots) are built with whole-column numpy operations and sent in blocks
+of ``_CHUNK_ROWS`` (16 384) rows, one rerun chunk each; the blocks of one set of stamps share
+their time column. rerun encodes chunks of that size about 3x faster than one chunk per
+entity. For an hour at 200 Hz (720 000 samples, ``P_diag``, no truth: ≈ 223 MiB) most of the
+time is rerun's own encoding of the file (arrow IPC, LZ4, write) in its writer thread; the
+Python side runs alongside it (``scripts/bench_rerun.py``).
 
 Error-state order (``conventions.md`` §5): ``[δθ (0:3), b_g (3:6), v (6:9), b_a (9:12),
 p (12:15)]``; larger covariances (with clones after the IMU block) are cut to ``P[:15, :15]``.
@@ -436,11 +446,89 @@ class _ArrowBatch:
         return self._descriptor
 
 
-def _time_column(t_ns: np.ndarray) -> Any:
-    """``rr.TimeColumn`` on :data:`TIMELINE` with exact nanoseconds (timedelta64[ns])."""
-    return _rr().TimeColumn(
-        TIMELINE, duration=np.ascontiguousarray(t_ns, np.int64).view("timedelta64[ns]")
-    )
+class _TimeColumn:
+    """``rerun.TimeColumnLike`` on :data:`TIMELINE`: exact int64 nanoseconds, arrow duration[ns].
+
+    One private copy of the stamps wrapped without conversion (``rr.TimeColumn`` makes two
+    passes); a column can be shared by all entities logged at the same stamps.
+    """
+
+    def __init__(self, t_ns: np.ndarray) -> None:
+        import pyarrow as pa
+
+        t = np.array(t_ns, dtype=np.int64).reshape(-1)  # a copy: rerun encodes later
+        self._array = pa.array(t.view("timedelta64[ns]"), pa.duration("ns"))
+
+    def timeline_name(self) -> str:
+        return TIMELINE
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+
+def _time_column(t_ns: np.ndarray) -> _TimeColumn:
+    """Time column of exact nanoseconds on :data:`TIMELINE`."""
+    return _TimeColumn(t_ns)
+
+
+#: Rows per ``send_columns`` call (one rerun chunk) for the full-rate series. rerun 0.41 encodes
+#: chunks of ~10^4 rows about 3x faster than one chunk of 720 000 rows (an hour at 200 Hz);
+#: 2-4 k rows add per-chunk overhead, >= 64 k rows get slower again (``scripts/bench_rerun.py``).
+_CHUNK_ROWS = 16384
+
+
+def _row_blocks(t_ns: np.ndarray) -> list[tuple[int, int, _TimeColumn]]:
+    """``[(start, stop, time column), ...]`` covering the stamps in blocks of :data:`_CHUNK_ROWS`.
+
+    Entities logged at the same stamps share these blocks (and their time columns).
+    """
+    n = len(t_ns)
+    return [
+        (a, min(a + _CHUNK_ROWS, n), _time_column(t_ns[a : a + _CHUNK_ROWS]))
+        for a in range(0, n, _CHUNK_ROWS)
+    ]
+
+
+#: Three float64 as one 24-byte item: moving (m, 3) rows between row layouts becomes a 1-D
+#: copy (numpy's inner loop over 3 elements is what makes ``out[:, j] = x`` slow).
+_XYZ = np.dtype((np.void, 24))
+
+
+def _packed(a: np.ndarray) -> np.ndarray:
+    """C-contiguous float64 (m, 3) (``a`` itself if it already is, e.g. a caller's array)."""
+    a = np.asarray(a, dtype=float)
+    if a.flags.c_contiguous:
+        return a
+    if a.strides[-1] == 8:  # rows of 3 contiguous values, e.g. diag[:, 6:9]
+        return np.ascontiguousarray(a.view(_XYZ)[:, 0]).view(np.float64).reshape(-1, 3)
+    return np.ascontiguousarray(a)
+
+
+def _band_rows(value: np.ndarray | None, var: np.ndarray | None, scale: float) -> np.ndarray:
+    """Rows ``[c, c + 3σ, c - 3σ]`` (m, 9) with ``c = scale · value``, ``σ = scale · sqrt(var)``.
+
+    Without ``value`` the rows are ``[+3σ, -3σ]`` (m, 6), without ``var`` just ``c`` (m, 3).
+    Whole-column numpy operations on contiguous (m, 3) arrays, placed into one new
+    C-contiguous buffer (the arrow values, zero-copy). A negative variance gives NaN bounds.
+    """
+    c = None
+    if value is not None:
+        c = np.multiply(_packed(value), scale) if scale != 1.0 else _packed(value)
+    if var is None:
+        return np.array(c)  # a copy: rerun encodes it after this call returns
+    with np.errstate(invalid="ignore"):
+        s3 = np.sqrt(_packed(var))
+    s3 *= 3.0 * scale
+    m = s3.shape[0]
+    out = np.empty((m, 2 if c is None else 3), _XYZ)
+    if c is None:
+        out[:, 0] = s3.view(_XYZ)[:, 0]
+        out[:, 1] = np.negative(s3, out=s3).view(_XYZ)[:, 0]
+    else:
+        out[:, 0] = c.view(_XYZ)[:, 0]
+        out[:, 1] = np.add(c, s3).view(_XYZ)[:, 0]
+        out[:, 2] = np.subtract(c, s3, out=s3).view(_XYZ)[:, 0]
+    return out.view(np.float64).reshape(m, -1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -875,11 +963,31 @@ class RerunLogger:
                 rows["v"] = np.array([r[7] for r in err]) - v_e
             self._emit_errors(rows, None if np.isnan(diag).all() else diag)
 
+    def _style(self, entity: str, label: str, with_value: bool, with_bounds: bool) -> None:
+        """Name and colour the series of a plot entity once (static ``SeriesLines``)."""
+        if entity in self._styled:
+            return
+        names, colors, widths = [], [], []
+        parts = ([("", 255, 2.0)] if with_value else []) + (
+            [(" +3σ", 110, 1.0), (" -3σ", 110, 1.0)] if with_bounds else []
+        )
+        for tag, alpha, width in parts:
+            for ax, rgb in zip(_AXES, _AXIS_RGB, strict=True):
+                names.append(f"{label}_{ax}{tag}")
+                colors.append([*rgb.tolist(), alpha])
+                widths.append(width)
+        self.rec.log(
+            entity,
+            _rr().SeriesLines(names=names, colors=np.array(colors, np.uint8), widths=widths),
+            static=True,
+        )
+        self._styled.add(entity)
+
     def _band(
         self,
         entity: str,
         label: str,
-        tcol: Any,
+        blocks: list[tuple[int, int, _TimeColumn]],
         value: np.ndarray | None,
         var: np.ndarray | None,
         scale: float = 1.0,
@@ -889,57 +997,28 @@ class RerunLogger:
         ``value`` (N, 3) or None (then the bounds are ``±3σ`` around 0 and the rows have 6
         scalars); ``var`` (N, 3) variances or None (then only the value). Everything is
         multiplied by ``scale`` (e.g. rad → deg). A negative variance gives NaN bounds.
+        The rows are built and sent per block of :func:`_row_blocks` (one chunk each).
         """
         rr = _rr()
         import pyarrow as pa
 
-        n_val = 0 if value is None else 3
-        n_bnd = 0 if var is None else 6
-        k = n_val + n_bnd
+        k = (0 if value is None else 3) + (0 if var is None else 6)
         if k == 0:
             return
-        n = len(value) if value is not None else len(var)
-        out = np.empty((n, k))
-        center = None
-        if value is not None:
-            center = out[:, :3]
-            if scale == 1.0:
-                center[...] = value
-            else:
-                np.multiply(value, scale, out=center)
-        if var is not None:
-            plus, minus = out[:, n_val : n_val + 3], out[:, n_val + 3 :]
-            with np.errstate(invalid="ignore"):
-                np.sqrt(var, out=plus)
-            plus *= 3.0 * scale
-            if center is None:
-                np.negative(plus, out=minus)
-            else:
-                np.subtract(center, plus, out=minus)
-                plus += center
-        if entity not in self._styled:
-            names, colors, widths = [], [], []
-            parts = ([("", 255, 2.0)] if value is not None else []) + (
-                [(" +3σ", 110, 1.0), (" -3σ", 110, 1.0)] if var is not None else []
+        self._style(entity, label, value is not None, var is not None)
+        descr = rr.Scalars.descriptor_scalars()
+        offsets = np.arange(0, _CHUNK_ROWS * k + 1, k, dtype=np.int32)
+        for a, b, tcol in blocks:
+            rows = _band_rows(
+                None if value is None else value[a:b], None if var is None else var[a:b], scale
             )
-            for tag, alpha, width in parts:
-                for ax, rgb in zip(_AXES, _AXIS_RGB, strict=True):
-                    names.append(f"{label}_{ax}{tag}")
-                    colors.append([*rgb.tolist(), alpha])
-                    widths.append(width)
-            self.rec.log(
-                entity,
-                rr.SeriesLines(names=names, colors=np.array(colors, np.uint8), widths=widths),
-                static=True,
+            # zero-copy: one float64 arrow array of the (m, k) rows, offsets every k values
+            column = rr.ComponentColumn(
+                descr,
+                _ArrowBatch(pa.array(rows.reshape(-1)), descr),
+                offsets=offsets[: b - a + 1],
             )
-            self._styled.add(entity)
-        # zero-copy: one float64 arrow array of the (N, k) rows, offsets every k values
-        column = rr.ComponentColumn(
-            rr.Scalars.descriptor_scalars(),
-            _ArrowBatch(pa.array(out.reshape(-1)), rr.Scalars.descriptor_scalars()),
-            offsets=np.arange(0, n * k + 1, k, dtype=np.int32),
-        )
-        self.rec.send_columns(entity, indexes=[tcol], columns=[column])
+            self.rec.send_columns(entity, indexes=[tcol], columns=[column])
 
     def _emit_estimates(
         self,
@@ -955,17 +1034,13 @@ class RerunLogger:
     ) -> None:
         rr = _rr()
         rec = self.rec
-        tcol = _time_column(t)
-        rec.send_columns(
-            EST_POSE,
-            indexes=[tcol],
-            columns=rr.Transform3D.columns(translation=p, quaternion=q),
-        )
-        self._band(PLOT_VELOCITY, "v", tcol, v, None if diag is None else diag[:, _V])
-        self._band(PLOT_GYRO_BIAS, "bg", tcol, g, None if diag is None else diag[:, _BG])
-        self._band(PLOT_ACCEL_BIAS, "ba", tcol, a, None if diag is None else diag[:, _BA])
+        blocks = _row_blocks(t)
+        _send_poses(rec, EST_POSE, blocks, p, q)
+        self._band(PLOT_VELOCITY, "v", blocks, v, None if diag is None else diag[:, _V])
+        self._band(PLOT_GYRO_BIAS, "bg", blocks, g, None if diag is None else diag[:, _BG])
+        self._band(PLOT_ACCEL_BIAS, "ba", blocks, a, None if diag is None else diag[:, _BA])
         if diag is not None:
-            self._band(PLOT_ATTITUDE_SIGMA, "dtheta", tcol, None, diag[:, _THETA], _RAD2DEG)
+            self._band(PLOT_ATTITUDE_SIGMA, "dtheta", blocks, None, diag[:, _THETA], _RAD2DEG)
         if gidx.size == 0:
             return
         tg = t[gidx]
@@ -993,11 +1068,7 @@ class RerunLogger:
         if not self._truth_axes_logged:
             self.rec.log(TRUTH_POSE, rr.TransformAxes3D(0.8 * self._axis_length), static=True)
             self._truth_axes_logged = True
-        self.rec.send_columns(
-            TRUTH_POSE,
-            indexes=[_time_column(t)],
-            columns=rr.Transform3D.columns(translation=p, quaternion=q),
-        )
+        _send_poses(self.rec, TRUTH_POSE, _row_blocks(t), p, q)
         if gidx.size:
             self._strips["truth"].add(
                 self.rec, t[gidx], p[gidx], rr.components.Radius.ui_points(1.0)
@@ -1006,15 +1077,28 @@ class RerunLogger:
     def _emit_errors(self, err: dict[str, np.ndarray], diag: np.ndarray | None) -> None:
         if len(err["t_ns"]) == 0:
             return
-        tcol = _time_column(err["t_ns"])
+        blocks = _row_blocks(err["t_ns"])
 
         def var(sl: slice) -> np.ndarray | None:
             return None if diag is None else diag[:, sl]
 
-        self._band(PLOT_ERR_POSITION, "dp", tcol, err["p"], var(_P))
-        self._band(PLOT_ERR_ATTITUDE, "dtheta", tcol, err["theta"], var(_THETA), _RAD2DEG)
+        self._band(PLOT_ERR_POSITION, "dp", blocks, err["p"], var(_P))
+        self._band(PLOT_ERR_ATTITUDE, "dtheta", blocks, err["theta"], var(_THETA), _RAD2DEG)
         if "v" in err:
-            self._band(PLOT_ERR_VELOCITY, "dv", tcol, err["v"], var(_V))
+            self._band(PLOT_ERR_VELOCITY, "dv", blocks, err["v"], var(_V))
+
+
+def _send_poses(
+    rec: Any, entity: str, blocks: list[tuple[int, int, _TimeColumn]], p: np.ndarray, q: np.ndarray
+) -> None:
+    """Full-rate ``Transform3D`` (translation, quaternion xyzw), one chunk per row block."""
+    rr = _rr()
+    for a, b, tcol in blocks:
+        rec.send_columns(
+            entity,
+            indexes=[tcol],
+            columns=rr.Transform3D.columns(translation=p[a:b], quaternion=q[a:b]),
+        )
 
 
 def _check_truth(truth: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
@@ -1055,11 +1139,11 @@ def log_trajectory(
 ) -> None:
     """Log a whole estimated trajectory (and optionally its ground truth) in batches.
 
-    Every series uses ``send_columns`` (one call per entity), so an hour at 200 Hz
-    (720 000 samples) takes a few seconds at most. Time series are complete; the 3D path and the
-    covariance ellipsoids are decimated to ``max_geometry_points`` evenly spaced samples; the
-    pose transform is logged at full rate. A layout (:func:`make_blueprint`) is sent with the
-    recording.
+    Every series uses ``send_columns`` (in blocks of rows, see the module notes), so an hour at
+    200 Hz (720 000 samples) takes about half a second, most of it rerun's encoding of the
+    file. Time series are complete; the 3D path and the covariance ellipsoids are decimated to
+    ``max_geometry_points`` evenly spaced samples; the pose transform is logged at full rate.
+    A layout (:func:`make_blueprint`) is sent with the recording.
 
     Parameters
     ----------
