@@ -411,25 +411,48 @@ class _StripBuilder:
             take = min(self.chunk_points - len(self.cur), m - i)
             base_len = len(self.cur)
             chunk = np.concatenate([self.cur, pts[i : i + take]], axis=0)
-            times = t_ns[i : i + take]
             first = max(0, 2 - base_len - 1)  # a strip needs at least 2 points
-            strips = [chunk[: base_len + j + 1] for j in range(first, take)]
-            if strips:
-                n = len(strips)
+            if first < take:
+                # one row per new point: the prefix chunk[:base_len + j + 1], j = first..take-1
+                n = take - first
+                lengths = base_len + 1 + np.arange(first, take)
                 rec.send_columns(
                     f"{self.base}/{self.k:04d}",
-                    indexes=[_time_column(times[first:])],
-                    columns=rr.LineStrips3D.columns(
-                        strips=strips,
-                        colors=np.tile(np.array(self.rgb, dtype=np.uint8), (n, 1)),
-                        radii=np.full(n, radius, dtype=np.float32),
-                    ),
+                    indexes=[_time_column(t_ns[i + first : i + take])],
+                    columns=[
+                        _prefix_strips_column(chunk, lengths),
+                        *rr.LineStrips3D.columns(
+                            colors=np.tile(np.array(self.rgb, dtype=np.uint8), (n, 1)),
+                            radii=np.full(n, radius, dtype=np.float32),
+                        ),
+                    ],
                 )
             self.cur = chunk
             if len(chunk) >= self.chunk_points:
                 self.k += 1
                 self.cur = chunk[-1:].copy()
             i += take
+
+
+def _prefix_strips_column(points: np.ndarray, lengths: np.ndarray) -> Any:
+    """``LineStrips3D:strips`` column, row r = one strip ``points[:lengths[r]]`` (float32).
+
+    Built as arrow arrays in one gather (rerun's converter takes ~25 µs per strip).
+    """
+    rr = _rr()
+    import pyarrow as pa
+
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    idx = np.arange(ends[-1]) - np.repeat(starts, lengths)
+    flat = pa.array(points[idx].astype(np.float32).reshape(-1))
+    strips = pa.ListArray.from_arrays(
+        np.concatenate([[0], ends]).astype(np.int32),
+        pa.FixedSizeListArray.from_arrays(flat, type=rr.encodings.Vec3DBatch._ARROW_DATATYPE),
+        type=rr.components.LineStrip3DBatch._ARROW_DATATYPE,
+    )
+    descr = rr.LineStrips3D.descriptor_strips()
+    return rr.ComponentColumn(descr, _ArrowBatch(strips, descr))
 
 
 class _ArrowBatch:
