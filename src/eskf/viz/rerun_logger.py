@@ -223,21 +223,6 @@ def _decimation_indices(n: int, max_points: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, max_points).round().astype(np.int64))
 
 
-def _hamilton_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` of (M, 4) xyzw arrays (``R(a ⊗ b) = R(a) R(b)``)."""
-    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
-    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=1,
-    )
-
-
 def _normalize(q: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
@@ -247,16 +232,27 @@ def _attitude_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
 
     In Hamilton terms (the JPL numbers read as body-to-world ``R``), this is the body-frame
     perturbation ``R_true = R_est · exp(⌊δθ×⌋)`` (``conventions.md`` §4), so
-    ``δθ = Log(R_estᵀ R_true)``, computed from the Hamilton product ``q_est* ⊗ q_true``.
+    ``δθ = Log(R_estᵀ R_true)``, computed from the Hamilton product ``d = q_est* ⊗ q_true``
+    (on xyzw rows made contiguous per component; the product is normalised once, which is
+    the same as normalising both factors).
     """
-    conj = _normalize(np.asarray(q_est, dtype=float)) * np.array([-1.0, -1.0, -1.0, 1.0])
-    d = _hamilton_multiply(conj, _normalize(np.asarray(q_true, dtype=float)))
-    d[d[:, 3] < 0] *= -1.0
-    vn = np.linalg.norm(d[:, :3], axis=1)
-    angle = 2.0 * np.arctan2(vn, d[:, 3])
-    small = vn < 1e-12
-    scale = np.where(small, 2.0, angle / np.where(small, 1.0, vn))
-    return d[:, :3] * scale[:, None]
+    ax, ay, az, aw = np.ascontiguousarray(np.asarray(q_est, dtype=float).T)
+    bx, by, bz, bw = np.ascontiguousarray(np.asarray(q_true, dtype=float).T)
+    x = aw * bx - ax * bw - ay * bz + az * by
+    y = aw * by + ax * bz - ay * bw - az * bx
+    z = aw * bz - ax * by + ay * bx - az * bw
+    w = aw * bw + ax * bx + ay * by + az * bz
+    vn = np.sqrt(x * x + y * y + z * z)
+    norm = np.sqrt(vn * vn + w * w)
+    angle = 2.0 * np.arctan2(vn, np.abs(w))  # d and -d are the same rotation: take w >= 0
+    small = vn < 1e-12 * norm
+    k = np.where(small, 2.0 / norm, angle / np.where(small, 1.0, vn))
+    k = np.where(w < 0.0, -k, k)
+    out = np.empty((k.shape[0], 3))
+    np.multiply(x, k, out=out[:, 0])
+    np.multiply(y, k, out=out[:, 1])
+    np.multiply(z, k, out=out[:, 2])
+    return out
 
 
 def _slerp(xp: np.ndarray, qp: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -919,9 +915,11 @@ class RerunLogger:
         if n == 0 or tt.shape[0] == 0:
             return
         mask, q_t, p_t, v_t = _interpolate_truth(t, tt, tq, tp, tv)
-        diag = None if P_diag is None else np.asarray(P_diag, dtype=float)[mask]
-        err = _error_rows(t[mask], q[mask], p[mask], v[mask], q_t, p_t, v_t)
-        self._emit_errors(err, diag)
+        diag = None if P_diag is None else np.asarray(P_diag, dtype=float)
+        if not mask.all():  # estimates outside the truth's span (no copies otherwise)
+            t, q, p, v = t[mask], q[mask], p[mask], v[mask]
+            diag = None if diag is None else diag[mask]
+        self._emit_errors(_error_rows(t, q, p, v, q_t, p_t, v_t), diag)
 
     # ---------------------------------------------------------------- internals
     def _check_open(self) -> None:
