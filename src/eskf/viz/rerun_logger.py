@@ -491,8 +491,8 @@ def _time_column(t_ns: np.ndarray) -> _TimeColumn:
 
 
 #: Rows per ``send_columns`` call (one rerun chunk) for the full-rate series. rerun 0.41 encodes
-#: chunks of ~10^4 rows about 3x faster than one chunk of 720 000 rows (an hour at 200 Hz);
-#: 2-4 k rows add per-chunk overhead, >= 64 k rows get slower again (``scripts/bench_rerun.py``).
+#: chunks of 8-16 k rows about 3x faster than one chunk of 720 000 rows (an hour at 200 Hz);
+#: 2-4 k rows add per-chunk overhead (~25 % slower), 32-128 k rows ~15-20 % slower.
 _CHUNK_ROWS = 16384
 
 
