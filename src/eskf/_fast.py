@@ -766,7 +766,7 @@ def _series_tables():
     """co (_NMAX, 26): Taylor coefficients in x of the scalar series; xlim (_NMAX,): n terms suffice
     (first omitted term < 1e-17 of the leading one) when |x| < xlim[n]."""
     from fractions import Fraction
-    from math import factorial
+    from math import comb, factorial
 
     cols = []
     for a in range(5):  # J_a = h^a/a! I + h^{a+1} S1(x) A + h^{a+2} S2(x) A²
@@ -774,7 +774,9 @@ def _series_tables():
         cols.append([Fraction(1, factorial(2 * m + 2 + a)) for m in range(_NMAX)])
 
     def c(n, a, b):  # coefficient of A^n s^{n+a+b} in J_a(s) J_b(s)ᵀ
-        return sum(Fraction((-1) ** (n - k), factorial(k + a) * factorial(n - k + b)) for k in range(n + 1))
+        # Σ_k (-1)^(n-k) / ((k+a)! (n-k+b)!) = Σ_k (-1)^(n-k) C(n+a+b, k+a) / (n+a+b)!  (one Fraction)
+        s = sum((-1) ** (n - k) * comb(n + a + b, k + a) for k in range(n + 1))
+        return Fraction(s, factorial(n + a + b))
 
     for a, b in _PAIRS:  # M_ab = h^{a+b+1}/((a+b+1)a!b!) I + h^{a+b+2} S1 A + h^{a+b+3} S2 A²
         cols.append([c(2 * m + 1, a, b) / (2 * m + a + b + 2) for m in range(_NMAX)])

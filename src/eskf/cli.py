@@ -471,8 +471,9 @@ def cmd_propagate(args) -> int:
             # reading and parsing (ahead) and formatting and writing (behind) run in two worker
             # threads, overlapping with the propagation (compiled code on all three releases the GIL);
             # order, errors (file and line) and bounded memory are kept (eskf.io._background)
+            # (BLAS: the propagator limits it to one thread around the numpy reference loop; the
+            # compiled paths use none)
             with (
-                _single_thread_blas(),
                 _short_gil_switch(),
                 closing(prefetch(chunks, depth=2)) as chunks_ahead,
                 BackgroundCalls(write_batch, depth=4) as writes,
@@ -576,24 +577,6 @@ def _final_error(truth, summ):
         return None
     p = np.array([np.interp(t, truth.t_ns, truth.p_G[:, i]) for i in range(3)])
     return float(np.linalg.norm(p - summ.final_state.p))
-
-
-class _single_thread_blas:
-    """Limit BLAS to one thread while propagating (small matrices; threads only add overhead)."""
-
-    def __enter__(self):
-        try:
-            from threadpoolctl import threadpool_limits
-
-            self._ctl = threadpool_limits(limits=1)
-        except Exception:  # pragma: no cover - optional
-            self._ctl = None
-        return self
-
-    def __exit__(self, *exc):
-        if self._ctl is not None:
-            self._ctl.unregister() if hasattr(self._ctl, "unregister") else self._ctl.restore_original_limits()
-        return False
 
 
 TRAJECTORY_KINDS = ("figure8", "circle", "static", "rotation")
