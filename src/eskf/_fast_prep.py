@@ -140,9 +140,7 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
                 tau[m] = tk[r]
                 m += 1
         tau[M - 1] = t_end
-    U0 = np.empty((M - 1, 6))
     Um = np.empty((M - 1, 6))
-    U1 = np.empty((M - 1, 6))
     max_dt = 0.0
     n_gaps = 0
     i_gap = -1
@@ -160,6 +158,8 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
     out_int[5] = i_gap
     out_float[0] = max_dt
     if model == 2:
+        U0 = np.empty((M - 1, 6))
+        U1 = np.empty((M - 1, 6))
         for k in range(M - 1):
             j = _last_at_or_before(tk, nk, tau[k])  # the held sample (clipped to 0)
             if j < 0:
@@ -169,21 +169,19 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
                 Um[k, c] = uk[j, c]
                 U1[k, c] = uk[j, c]
         return tau, U0, Um, U1
+    # the inputs at the nodes, Ue (M, 6): U0 = Ue[:-1] and U1 = Ue[1:] are views (the end of one
+    # interval is the start of the next). Interior nodes are the kept samples r0, r0+1, ...: at a
+    # sample the interpolant is the sample itself (the Lagrange/linear weights are exactly 1 and 0),
+    # and the midpoint of the interval [tk[r], tk[r+1]] lies in it, so no search is needed there
+    Ue = np.empty((M, 6))
     buf = np.empty(6)
-    # interior nodes are the kept samples r0, r0+1, ...: at a sample the interpolant is the sample
-    # itself (the Lagrange/linear weights are exactly 1 and 0), and the midpoint of the interval
-    # [tk[r], tk[r+1]] lies in it, so no search is needed there
     r0 = 0
     while r0 < nk and tk[r0] <= t0:
         r0 += 1
+    _interp(tk, uk, nk, tau[0], model, buf)
+    for c in range(6):
+        Ue[0, c] = buf[c]
     for k in range(M - 1):
-        if k == 0:
-            _interp(tk, uk, nk, tau[0], model, buf)
-            for c in range(6):
-                U0[0, c] = buf[c]
-        else:
-            for c in range(6):
-                U0[k, c] = U1[k - 1, c]
         xm = 0.5 * (tau[k] + tau[k + 1])
         if 0 < k < M - 2 and nk > 1:
             _interp_in(tk, uk, nk, xm, r0 + k - 1, model, buf)
@@ -193,9 +191,9 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
             Um[k, c] = buf[c]
         if k < M - 2:
             for c in range(6):
-                U1[k, c] = uk[r0 + k, c]
+                Ue[k + 1, c] = uk[r0 + k, c]
         else:
             _interp(tk, uk, nk, tau[k + 1], model, buf)
             for c in range(6):
-                U1[k, c] = buf[c]
-    return tau, U0, Um, U1
+                Ue[k + 1, c] = buf[c]
+    return tau, Ue[0:M - 1], Um, Ue[1:M]
