@@ -1051,37 +1051,38 @@ def _local_update(Pw, T, Tt, Qw, wsp, acc, h):
 def _acc_update(acc, wsp, h):
     """Φ_acc ← Φ Φ_acc on its non-trivial blocks (the product keeps Φ's pattern; pv is t I, kept by the
     caller). ``acc`` (96,): rows θ0..2, v0..2, p0..2 of the θ and b_g columns, 8 apart (two unused),
-    then the v-b_a and p-b_a blocks (3×3 each, at 72 and 81); each row update is one loop over the
-    eight columns. The new p and v rows use the old θ and v rows, so p, v, θ in that order, in place.
+    then the v-b_a and p-b_a blocks (3×3 each, at 72 and 81). One loop over the eight columns
+    updates all nine rows from the old θ and v rows of that column (vectorised: each iteration reads
+    and writes only its own column); the constant blocks of Φ are added after.
     """
-    for i in range(3):
-        t0, t1, t2 = wsp[_PPT, i, 0], wsp[_PPT, i, 1], wsp[_PPT, i, 2]
-        o = 48 + 8 * i
-        u = 24 + 8 * i
-        for j in range(8):
-            acc[o + j] += h * acc[u + j] + t0 * acc[j] + t1 * acc[8 + j] + t2 * acc[16 + j]
-        for j in range(3):
-            acc[o + 3 + j] += wsp[_PPG, i, j]
-            acc[81 + 3 * i + j] += h * acc[72 + 3 * i + j] + wsp[_PPA, i, j]
-    for i in range(3):
-        s0, s1, s2 = wsp[_PVT, i, 0], wsp[_PVT, i, 1], wsp[_PVT, i, 2]
-        o = 24 + 8 * i
-        for j in range(8):
-            acc[o + j] += s0 * acc[j] + s1 * acc[8 + j] + s2 * acc[16 + j]
-        for j in range(3):
-            acc[o + 3 + j] += wsp[_PVG, i, j]
-            acc[72 + 3 * i + j] += wsp[_PVA, i, j]
     r00, r01, r02 = wsp[_R, 0, 0], wsp[_R, 0, 1], wsp[_R, 0, 2]
     r10, r11, r12 = wsp[_R, 1, 0], wsp[_R, 1, 1], wsp[_R, 1, 2]
     r20, r21, r22 = wsp[_R, 2, 0], wsp[_R, 2, 1], wsp[_R, 2, 2]
+    s00, s01, s02 = wsp[_PVT, 0, 0], wsp[_PVT, 0, 1], wsp[_PVT, 0, 2]
+    s10, s11, s12 = wsp[_PVT, 1, 0], wsp[_PVT, 1, 1], wsp[_PVT, 1, 2]
+    s20, s21, s22 = wsp[_PVT, 2, 0], wsp[_PVT, 2, 1], wsp[_PVT, 2, 2]
+    t00, t01, t02 = wsp[_PPT, 0, 0], wsp[_PPT, 0, 1], wsp[_PPT, 0, 2]
+    t10, t11, t12 = wsp[_PPT, 1, 0], wsp[_PPT, 1, 1], wsp[_PPT, 1, 2]
+    t20, t21, t22 = wsp[_PPT, 2, 0], wsp[_PPT, 2, 1], wsp[_PPT, 2, 2]
     for j in range(8):
         a0, a1, a2 = acc[j], acc[8 + j], acc[16 + j]
+        v0, v1, v2 = acc[24 + j], acc[32 + j], acc[40 + j]
+        acc[48 + j] += h * v0 + t00 * a0 + t01 * a1 + t02 * a2
+        acc[56 + j] += h * v1 + t10 * a0 + t11 * a1 + t12 * a2
+        acc[64 + j] += h * v2 + t20 * a0 + t21 * a1 + t22 * a2
+        acc[24 + j] = v0 + s00 * a0 + s01 * a1 + s02 * a2
+        acc[32 + j] = v1 + s10 * a0 + s11 * a1 + s12 * a2
+        acc[40 + j] = v2 + s20 * a0 + s21 * a1 + s22 * a2
         acc[j] = r00 * a0 + r01 * a1 + r02 * a2
         acc[8 + j] = r10 * a0 + r11 * a1 + r12 * a2
         acc[16 + j] = r20 * a0 + r21 * a1 + r22 * a2
     for i in range(3):
         for j in range(3):
             acc[8 * i + 3 + j] += wsp[_PTG, i, j]
+            acc[24 + 8 * i + 3 + j] += wsp[_PVG, i, j]
+            acc[48 + 8 * i + 3 + j] += wsp[_PPG, i, j]
+            acc[81 + 3 * i + j] += h * acc[72 + 3 * i + j] + wsp[_PPA, i, j]  # the old v-b_a block
+            acc[72 + 3 * i + j] += wsp[_PVA, i, j]
 
 
 @njit(cache=True, fastmath=_FM)
