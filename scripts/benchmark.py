@@ -228,7 +228,7 @@ def blas_info():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="skip the 1 h stream; fewer VIO calls")
-    ap.add_argument("--repeat", type=int, default=5, help="interleaved repeats per measurement (>= 5)")
+    ap.add_argument("--repeat", type=int, default=7, help="interleaved repeats per measurement (>= 5)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("benchmark_results.md")))
     args = ap.parse_args(argv)
     R = max(args.repeat, 5)
@@ -289,7 +289,9 @@ def main(argv=None):
             if T[key]:
                 val = med(T[key])
                 note = "" if key in ("eskf", "gtsam") else f"first {naive_n if key == 'naive' else ref_n} samples"
-                rows.append((name, label, val, g and val / g, note))
+                # paired: the median over the repeats of the ratio of the runs of the same repeat
+                paired = med([x / y for x, y in zip(T[key], T["gtsam"], strict=True)]) if g else None
+                rows.append((name, label, val, g and val / g, paired, note))
         # accuracy against the analytic truth (simulated streams)
         if rec is not None:
             tq, tp = rec.truth.q[-1], rec.truth.p[-1]
@@ -378,15 +380,20 @@ def main(argv=None):
     lines.append("")
     lines.append("## Throughput (nominal state + 15×15 covariance through every sample)")
     lines.append("")
-    lines.append("| stream | contender | samples/s | × GTSAM | notes |")
-    lines.append("|---|---|---:|---:|---|")
-    for name, label, val, ratio, note in rows:
-        lines.append(f"| {name} | {label} | {val:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | {note} |")
+    lines.append("| stream | contender | samples/s | × GTSAM | × GTSAM, paired | notes |")
+    lines.append("|---|---|---:|---:|---:|---|")
+    for name, label, val, ratio, paired, note in rows:
+        r1 = "" if ratio is None else f"{ratio:.2f}"
+        r2 = "" if paired is None else f"{paired:.2f}"
+        lines.append(f"| {name} | {label} | {val:,.0f} | {r1} | {r2} | {note} |")
+    lines.append("")
+    lines.append("(× GTSAM: ratio of the medians; paired: median over the repeats of the ratio of the runs of")
+    lines.append("the same repeat, made back to back: less sensitive to the machine's speed drifting between repeats.)")
     lines.append("")
     lines.append("## VIO case: one camera interval (10 IMU samples, interpolated to the camera time)")
     lines.append("")
-    lines.append("| contender | µs per interval | × GTSAM (speed-up) |")
-    lines.append("|---|---:|---:|")
+    lines.append("| contender | µs per interval | × GTSAM (speed-up) | paired |")
+    lines.append("|---|---:|---:|---:|")
     g = vio.get("gtsam")
     for key, label in (("eskf30_inplace", "eskf, 30 clones (P 195×195), in place (`out=P`, as `Filter`)"),
                        ("eskf30", "eskf, 30 clones, new P returned"),
@@ -395,7 +402,9 @@ def main(argv=None):
                        ("gtsam", "GTSAM 10 × integrateMeasurement + predict"),
                        ("gtsam_lean", "GTSAM, NavState and Δt prepared outside the timing")):
         if key in vio:
-            lines.append(f"| {label} | {vio[key]:.1f} | {'' if g is None else f'{g / vio[key]:.2f}'} |")
+            pr = med([y / x for x, y in zip(VT[key], VT["gtsam"], strict=True)]) if g else None
+            lines.append(f"| {label} | {vio[key]:.1f} | {'' if g is None else f'{g / vio[key]:.2f}'} | "
+                         f"{'' if pr is None else f'{pr:.2f}'} |")
     lines.append("")
     lines.append(f"30 clones / no clones: {vio['eskf30_inplace'] / vio['eskf0_inplace']:.2f}× in place, "
                  f"{vio['eskf30'] / vio['eskf0']:.2f}× with a new P")
