@@ -486,6 +486,36 @@ def _series(Xd, nz, nnz, Dbar, qc, h, phi_order, Phi, Qd, w9):
 
 
 @njit(cache=True, fastmath=_FM)
+def _phi_x_phit(Phi, X, out):
+    """out (15×15) = Φ X Φᵀ for 15×15 ``Phi`` and ``X``.
+
+    Each product as ``Σ_k A[i, k] B[k, j]`` with a register accumulator over the fixed-length k loop,
+    on rows padded to 16: the k loop unrolls and the j loop vectorises (row updates in memory,
+    ``r[:] += f * s[:]``, ran ~3x slower, held back by aliasing checks).
+    """
+    wf = np.zeros(768)  # X, Φᵀ, T = Φ X (15×16 each, zero padded)
+    A = wf[0:240].reshape(15, 16)
+    PhiT = wf[256:496].reshape(15, 16)
+    T = wf[512:752].reshape(15, 16)
+    for i in range(15):
+        for j in range(15):
+            A[i, j] = X[i, j]
+            PhiT[i, j] = Phi[j, i]
+    for i in range(15):
+        for j in range(16):
+            acc = 0.0
+            for k in range(15):
+                acc += Phi[i, k] * A[k, j]
+            T[i, j] = acc
+    for i in range(15):
+        for j in range(15):
+            acc = 0.0
+            for k in range(15):
+                acc += T[i, k] * PhiT[k, j]
+            out[i, j] = acc
+
+
+@njit(cache=True, fastmath=_FM)
 def _mm15(A, B, out):
     for i in range(15):
         for j in range(15):
@@ -532,13 +562,7 @@ def _discretize(Ab, Bb, Db, Kb, Wb, rotating, grad, qc, dt, phi_order, Phi, Qd, 
         T2 = w15[1]
         for _ in range(s):
             # Qd ← Qd + Φ Qd Φᵀ ; Φ ← Φ Φ
-            _mm15(Phi, Qd, T1)
-            for i in range(15):
-                for j in range(15):
-                    x = 0.0
-                    for m in range(15):
-                        x += T1[i, m] * Phi[j, m]
-                    T2[i, j] = x
+            _phi_x_phit(Phi, Qd, T2)
             for i in range(15):
                 for j in range(15):
                     Qd[i, j] += 0.5 * (T2[i, j] + T2[j, i])

@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._fast import _FM, _rk4_local, _run_local, _step
+from ._fast import _FM, _phi_x_phit, _rk4_local, _run_local, _step
 from ._fast_prep import OK, prepare_nodes
 
 __all__ = ["propagate_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_QD"]
@@ -191,30 +191,10 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
         out[O_X + 7 + i] = v[i]
         out[O_X + 10 + i] = x[10 + i]
         out[O_X + 13 + i] = p[i]
-    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised. Each product as out[i, j] = Σ_k X[i, k] Y[k, j]
-    # with a register accumulator: the fixed-length k loop unrolls and the j loop (padded to 16)
-    # vectorises (row updates in memory, r[:] += f * s[:], run ~3x slower: aliasing checks)
-    wf = np.zeros(1024)  # one zeroed workspace: P0, Φᵀ, T = Φ P0, S = Φ P0 Φᵀ (15×16 each)
-    A = wf[0:240].reshape(15, 16)
-    PhiT = wf[256:496].reshape(15, 16)
-    T = wf[512:752].reshape(15, 16)
-    S = wf[768:1008].reshape(15, 16)
-    for i in range(15):
-        for j in range(15):
-            A[i, j] = P0[i, j]
-            PhiT[i, j] = Phi[j, i]
-    for i in range(15):
-        for j in range(16):
-            s = 0.0
-            for k in range(15):
-                s += Phi[i, k] * A[k, j]
-            T[i, j] = s
-    for i in range(15):
-        for j in range(16):
-            s = 0.0
-            for k in range(15):
-                s += T[i, k] * PhiT[k, j]
-            S[i, j] = s
+    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised
+    wf = np.empty(450)  # Φ P0 Φᵀ, then the Cholesky factor (15×15 each)
+    S = wf[0:225].reshape(15, 15)
+    _phi_x_phit(Phi, P0, S)
     for i in range(15):
         for j in range(15):
             out[O_PHI + 15 * i + j] = Phi[i, j]
@@ -228,7 +208,7 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
             if d > asym:
                 asym = d
     out[9] = asym
-    out[6] = 1.0 if _cholesky_ok(Pii, wf[0:225].reshape(15, 15)) else 0.0  # (A no longer needed)
+    out[6] = 1.0 if _cholesky_ok(Pii, wf[225:450].reshape(15, 15)) else 0.0
 
 
 @njit(cache=True, fastmath=_FM, nogil=True)
