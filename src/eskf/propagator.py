@@ -784,9 +784,9 @@ class Propagator:
                 self._call_failed(out, t, w, a, t0, t_target, extrapolation_limit)
             if out[4]:
                 self._report_gaps(out[10:12], int(out[4]), 0)
-            o = self._call_mod.O_X
-            return NominalState._trusted(out[o:o + 4], out[o + 4:o + 7], out[o + 7:o + 10], out[o + 10:o + 13],
-                                         out[o + 13:o + 16], fpar[1])
+            xs = out[self._call_mod.O_X:self._call_mod.O_X + 16]
+            xs.flags.writeable = False
+            return NominalState._packed(xs, fpar[1])
         tau, U0, Um, U1, *_ = self._prepare(state.t, t_target, t, omega_m, accel_m, extrapolation_limit)
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)

@@ -156,10 +156,10 @@ class NominalState:
         self = object.__new__(cls)
         if q[3] < 0.0:
             q = -q
-        for name, arr in (("q", q), ("bg", bg), ("v", v), ("ba", ba), ("p", p)):
+        for setter, arr in zip(_NOMINAL_SET, (q, bg, v, ba, p), strict=False):
             arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        object.__setattr__(self, "t", float(t))
+            setter(self, arr)
+        _NOMINAL_SET[5](self, float(t))
         return self
 
     @classmethod
@@ -245,7 +245,7 @@ class NominalState:
         )
 
 
-# slot setters of NominalState (bypass the frozen __setattr__ in NominalState._packed)
+# slot setters of NominalState (bypass the frozen __setattr__ in _trusted and _packed)
 _NOMINAL_SET = tuple(NominalState.__dict__[name].__set__ for name in ("q", "bg", "v", "ba", "p", "t"))
 
 
