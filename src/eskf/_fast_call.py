@@ -75,7 +75,7 @@ def _write_P(P, Pii, Phi, P_out, same):
     n = P.shape[0]
     m = n - 15
     C = np.empty((15, m))
-    # register accumulator over k (see finish_call), over Φ's non-zero columns only: θ rows see
+    # register accumulators over k (see _fast._phi_x_phit), Φ's non-zero columns only: θ rows see
     # θ, b_g (6), v rows θ … b_a (12), p rows all; the bias rows of Φ are unit rows
     for i in range(3):
         for j in range(m):

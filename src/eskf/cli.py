@@ -13,7 +13,6 @@ import logging
 import os
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["main", "build_parser"]
@@ -340,21 +339,6 @@ def _initial_state(args, cfg, stream, t0_ns, time_unit):
 _BLOCK = 8192  # IMU samples per parsed chunk and per propagation call of ``propagate``
 
 
-@contextmanager
-def _short_gil_switch(interval_s: float = 2e-4):
-    """A short GIL switch interval while the worker threads of ``propagate`` run.
-
-    When a compiled call returns, the propagation thread waits for the GIL; a worker busy in
-    Python keeps it for the whole switch interval (5 ms by default), ~2 ms per block on average.
-    """
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(interval_s)
-    try:
-        yield
-    finally:
-        sys.setswitchinterval(old)
-
-
 def cmd_propagate(args) -> int:
     from contextlib import closing
 
@@ -474,7 +458,6 @@ def cmd_propagate(args) -> int:
             # (BLAS: the propagator limits it to one thread around the numpy reference loop; the
             # compiled paths use none)
             with (
-                _short_gil_switch(),
                 closing(prefetch(chunks, depth=2)) as chunks_ahead,
                 BackgroundCalls(write_batch, depth=4) as writes,
             ):
