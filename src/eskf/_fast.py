@@ -1139,19 +1139,13 @@ def _acc_dense(acc, t, out):
 @njit(cache=True, fastmath=_FM, inline="always")
 def _f_local(x, y, z, s, v0, v1, v2, w0, w1, w2, a0, a1, a2, g0, g1, g2):
     """(q̇, v̇) of the local frame from scalars: q̇ = ½Ω(ω̂)q, v̇ = C(q)ᵀ â + g (as :func:`_deriv`)."""
+    # C(q)ᵀ a = (2s² - 1) a + 2s (q_v × a) + 2 (q_v · a) q_v  (C(q) = (2s² - 1) I - 2s⌊q_v×⌋ + 2 q_v q_vᵀ)
     d = 2.0 * s * s - 1.0
-    c00 = d + 2.0 * x * x
-    c01 = 2.0 * s * z + 2.0 * x * y
-    c02 = -2.0 * s * y + 2.0 * x * z
-    c10 = -2.0 * s * z + 2.0 * y * x
-    c11 = d + 2.0 * y * y
-    c12 = 2.0 * s * x + 2.0 * y * z
-    c20 = 2.0 * s * y + 2.0 * z * x
-    c21 = -2.0 * s * x + 2.0 * z * y
-    c22 = d + 2.0 * z * z
-    dv0 = c00 * a0 + c10 * a1 + c20 * a2 + g0
-    dv1 = c01 * a0 + c11 * a1 + c21 * a2 + g1
-    dv2 = c02 * a0 + c12 * a1 + c22 * a2 + g2
+    s2 = 2.0 * s
+    e = 2.0 * (x * a0 + y * a1 + z * a2)
+    dv0 = d * a0 + s2 * (y * a2 - z * a1) + e * x + g0
+    dv1 = d * a1 + s2 * (z * a0 - x * a2) + e * y + g1
+    dv2 = d * a2 + s2 * (x * a1 - y * a0) + e * z + g2
     dq0 = 0.5 * (-(w1 * z - w2 * y) + w0 * s)
     dq1 = 0.5 * (-(w2 * x - w0 * z) + w1 * s)
     dq2 = 0.5 * (-(w0 * y - w1 * x) + w2 * s)
