@@ -242,9 +242,8 @@ def _check_out(out, shape) -> None:
 
 
 def _c(x: np.ndarray) -> np.ndarray:
-    """``x`` when C-contiguous and writable, else a C-contiguous copy (one compiled signature)."""
-    flags = x.flags
-    return x if flags.c_contiguous and flags.writeable else np.array(x, order="C")
+    """``x`` when C-contiguous, aligned and writable, else a C-contiguous copy (one compiled signature)."""
+    return x if x.flags.carray else np.array(x, order="C")
 
 
 class Propagator:
