@@ -322,7 +322,8 @@ def main(argv=None):
     calls = 100 if args.quick else 300
     starts = 400 + 10 * np.arange(calls)
     # one camera interval: state at a sample, camera 10 samples later + 2.5 ms (between samples)
-    VT = {"eskf30_inplace": [], "eskf30": [], "eskf0_inplace": [], "eskf0": [], "gtsam": [], "gtsam_lean": []}
+    VT = {"filter30": [], "eskf30_inplace": [], "eskf30": [], "eskf0_inplace": [], "eskf0": [], "gtsam": [],
+          "gtsam_lean": []}
 
     vstates = {int(s): traj.state_at(rec_v.t[int(s)]) for s in starts}
 
@@ -350,9 +351,24 @@ def main(argv=None):
 
     P15 = Pbig[:15, :15].copy()
     Pw30, Pw0 = Pbig.copy(), P15.copy()
+    s_first = int(starts[0])
+    clones30 = [eskf.ClonePose.of(vstates[s_first])] * K
+    t_cams = [rec_v.t[int(s) + 10] + 0.0025 for s in starts]  # consecutive camera intervals of 10 samples
+
+    def vio_filter():  # the streaming API: samples fed once (outside the timing), propagate_to per frame
+        filt = eskf.Filter(prop, vstates[s_first], Pbig, clones=clones30, max_clones=None)
+        sl = slice(s_first - 2, int(starts[-1]) + 14)
+        filt.feed_imu(rec_v.t[sl], rec_v.omega_m[sl], rec_v.accel_m[sl])
+        t0 = time.perf_counter()
+        for tc in t_cams:
+            filt.propagate_to(tc)
+        return time.perf_counter() - t0
+
     vio_eskf(Pbig)
     vio_eskf(Pw30, True)
+    vio_filter()
     for _ in range(R):
+        VT["filter30"].append(vio_filter() / calls)
         dt_, _ = timed(lambda: vio_eskf(Pw30, True))
         VT["eskf30_inplace"].append(dt_ / calls)
         dt_, _ = timed(lambda: vio_eskf(Pbig))
@@ -395,7 +411,8 @@ def main(argv=None):
     lines.append("| contender | µs per interval | × GTSAM (speed-up) | paired |")
     lines.append("|---|---:|---:|---:|")
     g = vio.get("gtsam")
-    for key, label in (("eskf30_inplace", "eskf, 30 clones (P 195×195), in place (`out=P`, as `Filter`)"),
+    for key, label in (("filter30", "eskf `Filter.propagate_to`, 30 clones (samples fed beforehand)"),
+                       ("eskf30_inplace", "eskf, 30 clones (P 195×195), in place (`out=P`, as `Filter`)"),
                        ("eskf30", "eskf, 30 clones, new P returned"),
                        ("eskf0_inplace", "eskf, no clones (P 15×15), in place"),
                        ("eskf0", "eskf, no clones, new P returned"),

@@ -264,9 +264,11 @@ class Filter:
         self._clones: list[ClonePose] = list(clones)
         self._clone_cam_t: list[float] = [c.t - self.time_offset for c in clones]
         self._counters = FilterCounters()
-        # IMU buffer: rows [b0, b1) of _bt (time) and _bu ([omega_m, accel_m]).
+        # IMU buffer: rows [b0, b1) of _bt (time), _bw (omega_m) and _ba (accel_m); separate arrays so
+        # that a window of rows is C-contiguous and goes to the compiled propagation without a copy.
         self._bt = np.empty(256)
-        self._bu = np.empty((256, 6))
+        self._bw = np.empty((256, 3))
+        self._ba = np.empty((256, 3))
         self._b0 = 0
         self._b1 = 0
         self._warned_drop = False
@@ -334,8 +336,8 @@ class Filter:
     @property
     def buffer(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Copies of the buffered samples ``(t (N,), omega_m (N, 3), accel_m (N, 3))``."""
-        t, u = self._view()
-        return t.copy(), u[:, :3].copy(), u[:, 3:].copy()
+        t, w, a = self._view()
+        return t.copy(), w.copy(), a.copy()
 
     @property
     def counters(self) -> FilterCounters:
@@ -382,7 +384,11 @@ class Filter:
 
     # ------------------------------------------------------------------ IMU buffer
     def _view(self):
-        return self._bt[self._b0 : self._b1], self._bu[self._b0 : self._b1]
+        b0, b1 = self._b0, self._b1
+        return self._bt[b0:b1], self._bw[b0:b1], self._ba[b0:b1]
+
+    def _times(self):
+        return self._bt[self._b0 : self._b1]
 
     def _append(self, t: np.ndarray, u: np.ndarray) -> None:
         k = t.shape[0]
@@ -390,18 +396,18 @@ class Filter:
         cap = self._bt.shape[0]
         if self._b1 + k > cap:
             new_cap = cap if n + k <= cap // 2 else max(2 * cap, 2 * (n + k))
-            bt = np.empty(new_cap)
-            bu = np.empty((new_cap, 6))
-            bt[:n] = self._bt[self._b0 : self._b1]
-            bu[:n] = self._bu[self._b0 : self._b1]
-            self._bt, self._bu, self._b0, self._b1 = bt, bu, 0, n
-        self._bt[self._b1 : self._b1 + k] = t
-        self._bu[self._b1 : self._b1 + k] = u
+            bt, bw, ba = np.empty(new_cap), np.empty((new_cap, 3)), np.empty((new_cap, 3))
+            bt[:n], bw[:n], ba[:n] = self._view()
+            self._bt, self._bw, self._ba, self._b0, self._b1 = bt, bw, ba, 0, n
+        b1 = self._b1
+        self._bt[b1 : b1 + k] = t
+        self._bw[b1 : b1 + k] = u[:, :3]
+        self._ba[b1 : b1 + k] = u[:, 3:]
         self._b1 += k
 
     def _trim(self) -> None:
-        t, _ = self._view()
-        k = int(np.searchsorted(t, self._state.t, side="right")) - 1  # last sample <= filter time
+        t = self._times()
+        k = int(t.searchsorted(self._state.t, side="right")) - 1  # last sample <= filter time (the method: ~1 µs less than np.searchsorted)
         drop = k - (self.buffer_margin - 1)
         if drop > 0:
             self._b0 += drop
@@ -470,7 +476,10 @@ class Filter:
             last = np.maximum.accumulate(np.where(newer, np.arange(n), -1))
             src = np.concatenate([[-1], last[:-1]])
             for i in np.flatnonzero(same):
-                prev = self._bu[self._b1 - 1] if src[i] < 0 else u[src[i]]
+                if src[i] < 0:
+                    prev = np.concatenate([self._bw[self._b1 - 1], self._ba[self._b1 - 1]])
+                else:
+                    prev = u[src[i]]
                 if np.array_equal(prev, u[i]):
                     dup[i] = True
                 else:
@@ -506,14 +515,14 @@ class Filter:
     # ------------------------------------------------------------------ coverage
     def _plan(self, t_target: float, strict: bool) -> _Plan:
         """Which buffered samples a propagation from the filter time to ``t_target`` uses."""
-        t, _ = self._view()
+        t = self._times()
         n = t.shape[0]
         t_f = self._state.t
         lim = self.extrapolation_limit
         if n == 0:
             raise CoverageError(f"the IMU buffer is empty; cannot propagate from {t_f!r} s to {t_target!r} s")
         extrapolated = 0.0
-        k = int(np.searchsorted(t, t_f, side="right")) - 1
+        k = int(t.searchsorted(t_f, side="right")) - 1
         if k < 0:
             before = float(t[0] - t_f)
             if before > lim:
@@ -525,7 +534,7 @@ class Filter:
             i0 = 0
         else:
             i0 = max(k - (STENCIL_BEFORE[self.propagator.sample_model] - 1), 0)
-        m = int(np.searchsorted(t, t_target, side="left"))  # first sample >= t_target
+        m = int(t.searchsorted(t_target, side="left"))  # first sample >= t_target
         after = n - m
         short = False
         # Full stencil at the end, and (at the start of a stream, where the stencil is shifted
@@ -574,7 +583,7 @@ class Filter:
     def latest_ready_time(self) -> float | None:
         """Newest time [s, IMU clock] :meth:`propagate_to` accepts without extrapolation (``None``:
         nothing beyond the filter time)."""
-        t, _ = self._view()
+        t = self._times()
         need = 1 if (self.lookahead == "allow" or self.extrapolation_limit > 0.0) else self._need_after
         if t.shape[0] < need:
             return None
@@ -618,10 +627,9 @@ class Filter:
         if t == t_f:
             return None
         plan = self._plan(t, strict=True)
-        bt, bu = self._view()
-        sl = slice(plan.i0, plan.i1)
+        i0, i1 = self._b0 + plan.i0, self._b0 + plan.i1
         res = self.propagator.propagate(
-            self._state, self._P, bt[sl], bu[sl, :3], bu[sl, 3:], t_end=t,
+            self._state, self._P, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
             extrapolation_limit=self._extrapolation_limit(plan), out=self._P,
         )
         self._state = res.state
@@ -656,10 +664,10 @@ class Filter:
         if t == self._state.t:
             return self._state
         plan = self._plan(t, strict=False)
-        bt, bu = self._view()
-        sl = slice(plan.i0, plan.i1)
+        i0, i1 = self._b0 + plan.i0, self._b0 + plan.i1
         return self.propagator.predict_pose(
-            self._state, bt[sl], bu[sl, :3], bu[sl, 3:], t, extrapolation_limit=self._extrapolation_limit(plan)
+            self._state, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t,
+            extrapolation_limit=self._extrapolation_limit(plan),
         )
 
     # ------------------------------------------------------------------ cloning and window
