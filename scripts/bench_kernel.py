@@ -16,19 +16,17 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from eskf import FigureEightTrajectory, ImuNoise, LocalFrame, Propagator, simulate_imu
-from eskf.propagator import prepare_samples
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmark import NOISE, gtsam, gtsam_params  # noqa: E402  (the same noise and GTSAM setup)
 
-NOISE = ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3)
-
-try:
-    import gtsam
-except ImportError:
-    gtsam = None
+from eskf import FigureEightTrajectory, LocalFrame, Propagator, simulate_imu  # noqa: E402
+from eskf.propagator import prepare_samples  # noqa: E402
 
 
 def gtsam_loop(params, t, w, a):
@@ -39,16 +37,6 @@ def gtsam_loop(params, t, w, a):
     for k in range(len(dt)):
         integrate(a[k], w[k], dt[k])
     return pim
-
-
-def gtsam_params():
-    p = gtsam.PreintegrationCombinedParams.MakeSharedU(9.81)
-    p.setGyroscopeCovariance(np.eye(3) * NOISE.gyroscope_noise_density**2)
-    p.setAccelerometerCovariance(np.eye(3) * NOISE.accelerometer_noise_density**2)
-    p.setIntegrationCovariance(np.eye(3) * 1e-12)
-    p.setBiasOmegaCovariance(np.eye(3) * NOISE.gyroscope_random_walk**2)
-    p.setBiasAccCovariance(np.eye(3) * NOISE.accelerometer_random_walk**2)
-    return p
 
 
 def main(argv=None):

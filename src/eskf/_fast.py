@@ -1109,13 +1109,13 @@ def _acc_update(acc, wsp, h):
             acc[72 + 3 * i + j] += wsp[_PVA, i, j]
 
 
-@njit(cache=True, fastmath=_FM)
-def _acc_init():
-    """Φ_acc = I in the layout of :func:`_acc_update`."""
-    acc = np.zeros(96)
+@njit(cache=True, fastmath=_FM, inline="always")
+def _acc_identity(acc):
+    """acc (96,) ← Φ_acc = I in the layout of :func:`_acc_update`."""
+    for i in range(96):
+        acc[i] = 0.0
     for i in range(3):
         acc[9 * i] = 1.0
-    return acc
 
 
 @njit(cache=True, fastmath=_FM)
@@ -1223,8 +1223,7 @@ def _run_local(
     Qw = Qf.reshape(16, 16)
     wsp = work[_W_WSP:_W_WSP + 9 * _NWSP].reshape(_NWSP, 3, 3)
     acc = work[_W_ACC:_W_ACC + 96]
-    for i in range(3):
-        acc[9 * i] = 1.0  # Φ_acc = I (layout of _acc_update)
+    _acc_identity(acc)
     ser = work[_W_SER:_W_SER + _NSER]
     wk = work[_W_WK:_W_WK + 64].reshape(16, 4)
     C = work[_W_33:_W_33 + 9].reshape(3, 3)
@@ -1303,7 +1302,8 @@ def _local_dense(Bb, Db, w, qc, h, Phi, Qd):
     wsp = np.zeros((_NWSP, 3, 3))
     ser = np.zeros(_NSER)
     Qw = np.zeros((16, 16))
-    acc = _acc_init()
+    acc = np.empty(96)
+    _acc_identity(acc)
     for i in range(3):
         for j in range(3):
             wsp[_B, i, j] = Bb[i, j]
