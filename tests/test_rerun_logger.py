@@ -249,7 +249,8 @@ def test_log_trajectory_decimates_geometry_keeps_series(tmp_path):
     path = tmp_path / "dec.rrd"
     rl.log_trajectory(path, t_ns, q, p, z, z, z, diag, max_geometry_points=100)
     rec = read_rrd(path)
-    assert len(rec[rl.EST_POSE]["t"]) == n  # pose complete
+    assert n <= rl.DEFAULT_FULL_RATE_POSES
+    assert len(rec[rl.EST_POSE]["t"]) == n  # pose complete (a short run: every pose)
     assert len(rec[rl.PLOT_VELOCITY]["t"]) == n  # series complete
     cov_t = rec[rl.EST_COV]["t"]
     assert len(cov_t) == 100 and cov_t[0] == t_ns[0] and cov_t[-1] == t_ns[-1]
@@ -489,6 +490,85 @@ def test_live_logger_roundtrip(tmp_path):
     ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "Scalars:scalars")
     np.testing.assert_allclose(ea[:, :3], 0.0, atol=1e-6)
     np.testing.assert_array_equal(rec[rl.TRUTH_POSE]["t"], d["t_ns"][0:20:4])
+
+
+def expected_pose_indices(t_ns, rate_hz, full_rate):
+    """Reference of the pose rule: the first ``full_rate`` samples, then the first sample of
+    each ``1 / rate_hz`` interval of the time line, and the last sample."""
+    period = round(1e9 / rate_hz)
+    bucket = t_ns // period
+    keep = np.zeros(len(t_ns), bool)
+    keep[:full_rate] = True
+    keep[1:] |= bucket[1:] != bucket[:-1]
+    keep[0] = keep[-1] = True
+    return np.flatnonzero(keep)
+
+
+def test_pose_decimation_batched(tmp_path):
+    # 15 s at 200 Hz (odd stamps, not a float64); poses every sample for the first 100, then
+    # 30 Hz of IMU time and the last sample; the series stay complete; truth likewise
+    n = 3000
+    d = make_run(n=n, seed=9, full=False)
+    diag = np.full((n, 15), 1e-4) * (1 + np.arange(n))[:, None]
+    t_truth = d["t_ns"] + 1_250_000
+    truth = {"t_ns": t_truth, "q_IG": d["q"], "p_G": d["p"] + 0.5}
+    path = tmp_path / "pose.rrd"
+    rl.log_trajectory(path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], diag,
+                      truth=truth, pose_rate_hz=30.0, full_rate_poses=100)  # fmt: skip
+    rec = read_rrd(path)
+    idx = expected_pose_indices(d["t_ns"], 30.0, 100)
+    assert 100 + 0.95 * (n - 100) / 200 * 30 < len(idx) < 100 + 1.05 * (n - 100) / 200 * 30 + 2
+    pose = rec[rl.EST_POSE]
+    np.testing.assert_array_equal(pose["t"], d["t_ns"][idx])  # exact ns, last sample included
+    np.testing.assert_allclose(stacked(pose, "Transform3D:translation"), d["p"][idx], **F32)
+    np.testing.assert_allclose(stacked(pose, "Transform3D:quaternion"), d["q"][idx], **F32)
+    assert np.diff(pose["t"][100:]).max() <= round(1e9 / 30) + 5_000_003
+    tidx = expected_pose_indices(t_truth, 30.0, 100)
+    tp = rec[rl.TRUTH_POSE]
+    np.testing.assert_array_equal(tp["t"], t_truth[tidx])
+    np.testing.assert_allclose(stacked(tp, "Transform3D:translation"), d["p"][tidx] + 0.5, **F32)
+    for entity in (rl.PLOT_VELOCITY, rl.PLOT_GYRO_BIAS, rl.PLOT_ACCEL_BIAS, rl.PLOT_ATTITUDE_SIGMA):
+        np.testing.assert_array_equal(rec[entity]["t"], d["t_ns"])  # one row per sample
+    np.testing.assert_array_equal(rec[rl.PLOT_ERR_POSITION]["t"], d["t_ns"][1:])  # in truth span
+    check_band(rec[rl.PLOT_VELOCITY], d["v"], diag[:, 6:9])
+    # None: every pose
+    path2 = tmp_path / "pose_all.rrd"
+    rl.log_trajectory(path2, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], diag,
+                      pose_rate_hz=None, full_rate_poses=0)  # fmt: skip
+    np.testing.assert_array_equal(read_rrd(path2)[rl.EST_POSE]["t"], d["t_ns"])
+
+
+def test_pose_decimation_default_and_live(tmp_path):
+    # beyond DEFAULT_FULL_RATE_POSES samples, the default keeps DEFAULT_POSE_RATE_HZ; the live
+    # logger (per sample, flushed in batches) selects exactly the same poses, last one on close
+    n = rl.DEFAULT_FULL_RATE_POSES + 1000
+    t_ns = T0_NS + np.arange(n, dtype=np.int64) * 5_000_000 + 3
+    s = np.arange(n) * 0.005
+    p = np.stack([np.cos(s), np.sin(s), 0.01 * s], 1)
+    q = np.stack([np.zeros(n), np.zeros(n), np.sin(s / 2), np.cos(s / 2)], 1)
+    z = np.zeros((n, 3))
+    path = tmp_path / "default.rrd"
+    rl.log_trajectory(path, t_ns, q, p, z, z, z, np.full((n, 15), 1e-4))
+    idx = expected_pose_indices(t_ns, rl.DEFAULT_POSE_RATE_HZ, rl.DEFAULT_FULL_RATE_POSES)
+    pose = read_rrd(path)[rl.EST_POSE]
+    np.testing.assert_array_equal(pose["t"], t_ns[idx])
+    assert len(idx) == rl.DEFAULT_FULL_RATE_POSES + 150 + 1  # 5 s at 30 Hz, and the last
+
+    m = 400  # live: the first 100 samples every pose, then 30 Hz
+    live = tmp_path / "live_pose.rrd"
+    with rl.RerunLogger(path=live, full_rate_poses=100, flush_every=37) as log:
+        for k in range(m):
+            log.log_state(t_ns[k], q[k], p[k], z[k], z[k], z[k], np.eye(15) * 1e-4)
+    idx = expected_pose_indices(t_ns[:m], 30.0, 100)
+    assert idx[-1] == m - 1 and (m - 2) not in idx  # the last pose comes from close()
+    pose = read_rrd(live)[rl.EST_POSE]
+    np.testing.assert_array_equal(pose["t"], t_ns[idx])
+    np.testing.assert_allclose(stacked(pose, "Transform3D:translation"), p[idx], **F32)
+    np.testing.assert_allclose(stacked(pose, "Transform3D:quaternion"), q[idx], **F32)
+    with pytest.raises(ValueError, match="pose_rate_hz"):
+        rl.RerunLogger(path=tmp_path / "x.rrd", pose_rate_hz=0.0)
+    with pytest.raises(ValueError, match="full_rate_poses"):
+        rl.RerunLogger(path=tmp_path / "x.rrd", full_rate_poses=-1)
 
 
 def test_live_geometry_is_decimated_in_imu_time(tmp_path):

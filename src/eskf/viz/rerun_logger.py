@@ -19,17 +19,19 @@ nanoseconds of the input (``t_ns``), never a float round trip.
 entity                                content
 ====================================  ==========================================================
 ``world``                             static view coordinates (default right-handed, z up)
-``world/estimate/imu``                :class:`rerun.Transform3D` per sample (full rate):
-                                      translation ``p_G`` [m], quaternion = the JPL ``q_IG``
-                                      numbers unchanged (= Hamilton body-to-world, xyzw),
-                                      static axes
+``world/estimate/imu``                :class:`rerun.Transform3D`: translation ``p_G`` [m],
+                                      quaternion = the JPL ``q_IG`` numbers unchanged
+                                      (= Hamilton body-to-world, xyzw), static axes; every
+                                      sample for the first ``full_rate_poses`` (12 000) of
+                                      the stream, then ``pose_rate_hz`` (30 Hz of IMU time,
+                                      see below), and always the last sample
 ``world/estimate/path/NNNN``          the trajectory as a growing line strip, decimated, in
                                       chunks of at most ``chunk_points`` points
 ``world/estimate/position_cov``       3σ ellipsoid of ``P_pp = P[12:15, 12:15]`` (decimated):
                                       half-sizes ``3 sqrt(eig)``, rotation = right-handed
                                       eigenvector matrix (axis-aligned if only the diagonal
                                       is known)
-``world/truth/imu``, ``.../path/NNNN``  the same for the ground truth, if any
+``world/truth/imu``, ``.../path/NNNN``  the same for the ground truth, if any (own stamps)
 ``plots/velocity``                    ``v_G`` [m/s], ``v + 3σ``, ``v - 3σ``
 ``plots/gyro_bias``                   ``b_g`` [rad/s], ``± 3σ`` around it
 ``plots/accel_bias``                  ``b_a`` [m/s²], ``± 3σ`` around it
@@ -46,9 +48,17 @@ attitude σ: ``[+3σ_xyz, -3σ_xyz]``), the series named and coloured by a stati
 ``Scalars``); rerun stores translations, quaternions and ellipsoid parameters as float32. A
 negative variance gives NaN bounds.
 
+3D geometry is decimated, the time series never are. Pose transforms: after the first
+``full_rate_poses`` samples of a stream, a sample gets a pose when it is the first of its
+interval ``t_ns // round(1e9 / pose_rate_hz)`` of the time line, so the poses follow the IMU
+clock at ``pose_rate_hz`` on average (one every 6 or 7 samples at 200 Hz → 30 Hz), and the
+newest sample gets one on ``flush`` / ``close``; batched and live logging select the same
+samples. Path and ellipsoids: ``max_geometry_points`` per batched call (evenly spaced, first
+and last kept), live a spacing in IMU time that doubles as the stream grows.
+
 Cost
 ----
-Full-rate series (poses, plots) are built with whole-column numpy operations and sent in blocks
+Full-rate series (the plots) are built with whole-column numpy operations and sent in blocks
 of ``_CHUNK_ROWS`` (16 384) rows, one rerun chunk each; the blocks of one set of stamps share
 their time column. rerun encodes chunks of that size about 3x faster than one chunk per
 entity. For an hour at 200 Hz (720 000 samples, ``P_diag``, no truth: ≈ 223 MiB) most of the
@@ -79,6 +89,12 @@ __all__ = [
 
 #: Name of the timeline (a duration timeline with exact nanoseconds).
 TIMELINE = "imu_time"
+
+#: Default rate [Hz, IMU time] of the pose transforms beyond the first
+#: :data:`DEFAULT_FULL_RATE_POSES` samples of a stream.
+DEFAULT_POSE_RATE_HZ = 30.0
+#: Default number of samples per stream logged with every pose (one minute at 200 Hz).
+DEFAULT_FULL_RATE_POSES = 12_000
 
 WORLD = "world"
 EST_POSE = "world/estimate/imu"
@@ -221,6 +237,52 @@ def _decimation_indices(n: int, max_points: int) -> np.ndarray:
     if n <= max_points:
         return np.arange(n, dtype=np.int64)
     return np.unique(np.linspace(0, n - 1, max_points).round().astype(np.int64))
+
+
+class _PoseDecimator:
+    """Which samples of one stream (estimate or truth) get a pose transform.
+
+    Every sample while the stream has had at most ``full_rate`` samples; after that the first
+    sample of each interval ``t_ns // period_ns`` of the time line (a change of interval from
+    the previous sample). Batched (:meth:`indices`) and per-sample (:meth:`take`) calls follow
+    the same rule and share the state, so they select the same samples. ``pending`` holds
+    ``(t_ns (1,), p (1, 3), q (1, 4))`` of the newest sample when it got no pose (the logger
+    sends it on flush / close, so that the last pose is always shown).
+    """
+
+    def __init__(self, period_ns: int | None, full_rate: int) -> None:
+        self.period = period_ns
+        self.full_rate = full_rate
+        self.count = 0
+        self.last_bucket: int | None = None
+        self.pending: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def indices(self, t_ns: np.ndarray) -> np.ndarray:
+        """Indices into ``t_ns`` (int64, shape (N,), N >= 1) that get a pose, ascending."""
+        n = t_ns.shape[0]
+        start, self.count = self.count, self.count + n
+        if self.period is None:
+            return np.arange(n)
+        bucket = t_ns // self.period
+        first = self.last_bucket
+        self.last_bucket = int(bucket[-1])
+        if self.count <= self.full_rate:
+            return np.arange(n)
+        keep = np.empty(n, dtype=bool)
+        keep[0] = first is None or bucket[0] != first
+        np.not_equal(bucket[1:], bucket[:-1], out=keep[1:])
+        keep[: max(0, self.full_rate - start)] = True
+        return np.flatnonzero(keep)
+
+    def take(self, t_ns: int) -> bool:
+        """Whether the next sample, at ``t_ns``, gets a pose (the rule of :meth:`indices`)."""
+        self.count += 1
+        if self.period is None:
+            return True
+        bucket = t_ns // self.period
+        keep = self.count <= self.full_rate or bucket != self.last_bucket
+        self.last_bucket = bucket
+        return keep
 
 
 def _normalize(q: np.ndarray) -> np.ndarray:
@@ -588,6 +650,14 @@ class RerunLogger:
         ``max_geometry_points // 2`` samples, so an hour at the defaults gives ≈ 5–6 k.
     geometry_period_s : float, optional
         Initial IMU-time spacing of live 3D samples [s] (default 0.1).
+    pose_rate_hz : float or None, optional
+        Rate [Hz] of IMU time at which the pose transforms (estimate and truth) are logged
+        once a stream has more than ``full_rate_poses`` samples (default 30): the first sample
+        of each ``1 / pose_rate_hz`` interval of the time line (``t_ns // period``), and the
+        newest sample on :meth:`flush` / :meth:`close`. None logs every pose.
+    full_rate_poses : int, optional
+        The first this many samples of each stream get a pose each (default 12 000, one minute
+        at 200 Hz), so short recordings hold every pose.
     chunk_points : int, optional
         Points per line-strip chunk entity (default 256).
     flush_every : int, optional
@@ -619,6 +689,8 @@ class RerunLogger:
         with_truth: bool = False,
         max_geometry_points: int = 2000,
         geometry_period_s: float = 0.1,
+        pose_rate_hz: float | None = DEFAULT_POSE_RATE_HZ,
+        full_rate_poses: int = DEFAULT_FULL_RATE_POSES,
         chunk_points: int = 256,
         flush_every: int = 200,
         flush_period_s: float = 1.0,
@@ -627,8 +699,14 @@ class RerunLogger:
     ) -> None:
         if max_geometry_points < 2:
             raise ValueError(f"max_geometry_points must be >= 2, got {max_geometry_points}")
+        if pose_rate_hz is not None and not pose_rate_hz > 0:
+            raise ValueError(f"pose_rate_hz must be > 0 or None, got {pose_rate_hz}")
+        if full_rate_poses < 0:
+            raise ValueError(f"full_rate_poses must be >= 0, got {full_rate_poses}")
         rr = _rr()
         self.max_geometry_points = int(max_geometry_points)
+        self.pose_rate_hz = None if pose_rate_hz is None else float(pose_rate_hz)
+        self.full_rate_poses = int(full_rate_poses)
         self.chunk_points = int(chunk_points)
         self.flush_every = int(flush_every)
         self._flush_period_ns = int(round(flush_period_s * 1e9))
@@ -680,6 +758,12 @@ class RerunLogger:
         self._geom = {
             "est": {"last": None, "count": 0, "period": self._geom_period0_ns},
             "truth": {"last": None, "count": 0, "period": self._geom_period0_ns},
+        }
+        # pose decimation per stream: samples seen, time bucket of the previous sample, and the
+        # newest sample if it got no pose (sent on flush / close)
+        period = None if self.pose_rate_hz is None else max(1, round(1e9 / self.pose_rate_hz))
+        self._poses = {
+            kind: _PoseDecimator(period, self.full_rate_poses) for kind in ("est", "truth")
         }
         self._recent_est: OrderedDict[int, tuple] = OrderedDict()
         self._recent_truth: OrderedDict[int, tuple] = OrderedDict()
@@ -755,7 +839,7 @@ class RerunLogger:
             else:
                 raise ValueError(f"P must be (n, n) with n >= 15 or (15,), got {Pa.shape}")
         geom = self._is_geometry_sample("est", t)
-        self._buf["est"].append((t, q, p, v, g, a, diag, pp, geom))
+        self._buf["est"].append((t, q, p, v, g, a, diag, pp, geom, self._poses["est"].take(t)))
         truth = self._recent_truth.get(t)
         if truth is not None:
             self._buf["err"].append((t, q, p, v, diag, *truth))
@@ -791,7 +875,7 @@ class RerunLogger:
         p = np.asarray(p_G, dtype=float).reshape(3)
         v = None if v_G is None else np.asarray(v_G, dtype=float).reshape(3)
         geom = self._is_geometry_sample("truth", t)
-        self._buf["truth"].append((t, q, p, geom))
+        self._buf["truth"].append((t, q, p, geom, self._poses["truth"].take(t)))
         est = self._recent_est.get(t)
         if est is not None:
             self._buf["err"].append((t, *est, q, p, v))
@@ -799,8 +883,9 @@ class RerunLogger:
         self._maybe_flush(t)
 
     def flush(self) -> None:
-        """Send the buffered live samples now (and flush the rerun stream)."""
+        """Send the buffered live samples and the newest pose now (and flush the rerun stream)."""
         self._flush_buffers()
+        self._send_pending_poses()
         self.rec.flush()
 
     def close(self) -> None:
@@ -811,6 +896,7 @@ class RerunLogger:
         if self._closed:
             return
         self._flush_buffers()
+        self._send_pending_poses()
         self.rec.flush()
         if self._owns:
             self.rec.disconnect()
@@ -866,7 +952,7 @@ class RerunLogger:
         if n == 0:
             return
         gidx = _decimation_indices(n, self.max_geometry_points)
-        self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx)
+        self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx, self._poses["est"].indices(t))
 
     def log_truth_states(self, t_ns, q_IG, p_G) -> None:
         """Log a block of N ground-truth poses (pose full rate, path decimated).
@@ -887,7 +973,13 @@ class RerunLogger:
         p = _as_rows(p_G, n, 3, "p_G")
         if n == 0:
             return
-        self._emit_truth(t, q, p, _decimation_indices(n, self.max_geometry_points))
+        self._emit_truth(
+            t,
+            q,
+            p,
+            _decimation_indices(n, self.max_geometry_points),
+            self._poses["truth"].indices(t),
+        )
 
     def log_errors(self, t_ns, q_IG, p_G, v_G, P_diag, truth: dict) -> None:
         """Log the errors ``truth ⊖ estimate`` with ±3σ bounds (truth interpolated in time).
@@ -957,8 +1049,8 @@ class RerunLogger:
         if est:
             t = np.array([r[0] for r in est], dtype=np.int64)
             q, p, v, g, a, diag = (np.array([r[i] for r in est]) for i in range(1, 7))
-            geom = np.array([r[8] for r in est], dtype=bool)
-            gidx = np.flatnonzero(geom)
+            gidx = np.flatnonzero(np.array([r[8] for r in est], dtype=bool))
+            pidx = np.flatnonzero(np.array([r[9] for r in est], dtype=bool))
             # full P_pp where given, else the diagonal (axis-aligned ellipsoid), else NaN
             pp = np.zeros((len(est), 3, 3))
             pp[:, [0, 1, 2], [0, 1, 2]] = diag[:, _P]
@@ -967,13 +1059,14 @@ class RerunLogger:
                     pp[i] = r[7]
             if np.isnan(diag).all():
                 diag = None
-            self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx)
+            self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx, pidx)
         if truth:
             t = np.array([r[0] for r in truth], dtype=np.int64)
             q = np.array([r[1] for r in truth])
             p = np.array([r[2] for r in truth])
             gidx = np.flatnonzero(np.array([r[3] for r in truth], dtype=bool))
-            self._emit_truth(t, q, p, gidx)
+            pidx = np.flatnonzero(np.array([r[4] for r in truth], dtype=bool))
+            self._emit_truth(t, q, p, gidx, pidx)
         if err:
             t = np.array([r[0] for r in err], dtype=np.int64)
             q_e, p_e, v_e, diag = (np.array([r[i] for r in err]) for i in range(1, 5))
@@ -1052,11 +1145,12 @@ class RerunLogger:
         diag: np.ndarray | None,
         pp: np.ndarray | None,
         gidx: np.ndarray,
+        pidx: np.ndarray,
     ) -> None:
         rr = _rr()
         rec = self.rec
         blocks = _row_blocks(t)
-        _send_poses(rec, EST_POSE, blocks, p, q)
+        self._emit_poses("est", EST_POSE, t, p, q, pidx, blocks)
         self._band(PLOT_VELOCITY, "v", blocks, v, None if diag is None else diag[:, _V])
         self._band(PLOT_GYRO_BIAS, "bg", blocks, g, None if diag is None else diag[:, _BG])
         self._band(PLOT_ACCEL_BIAS, "ba", blocks, a, None if diag is None else diag[:, _BA])
@@ -1084,16 +1178,50 @@ class RerunLogger:
             ),
         )
 
-    def _emit_truth(self, t: np.ndarray, q: np.ndarray, p: np.ndarray, gidx: np.ndarray) -> None:
+    def _emit_truth(
+        self, t: np.ndarray, q: np.ndarray, p: np.ndarray, gidx: np.ndarray, pidx: np.ndarray
+    ) -> None:
         rr = _rr()
         if not self._truth_axes_logged:
             self.rec.log(TRUTH_POSE, rr.TransformAxes3D(0.8 * self._axis_length), static=True)
             self._truth_axes_logged = True
-        _send_poses(self.rec, TRUTH_POSE, _row_blocks(t), p, q)
+        self._emit_poses("truth", TRUTH_POSE, t, p, q, pidx)
         if gidx.size:
             self._strips["truth"].add(
                 self.rec, t[gidx], p[gidx], rr.components.Radius.ui_points(1.0)
             )
+
+    def _emit_poses(
+        self,
+        kind: str,
+        entity: str,
+        t: np.ndarray,
+        p: np.ndarray,
+        q: np.ndarray,
+        pidx: np.ndarray,
+        blocks: list[tuple[int, int, _TimeColumn]] | None = None,
+    ) -> None:
+        """Send the poses ``pidx`` of a block of samples; remember the newest if not among them.
+
+        ``blocks`` (the row blocks of ``t``) are reused when every sample gets a pose.
+        """
+        n = t.shape[0]
+        if pidx.size == n:
+            _send_poses(self.rec, entity, blocks or _row_blocks(t), p, q)
+        elif pidx.size:
+            _send_poses(self.rec, entity, _row_blocks(t[pidx]), p[pidx], q[pidx])
+        last = pidx.size and pidx[-1] == n - 1
+        # copies: the caller may change its arrays before the pose is sent
+        self._poses[kind].pending = None if last else (t[-1:].copy(), p[-1:].copy(), q[-1:].copy())
+
+    def _send_pending_poses(self) -> None:
+        """Send the newest sample's pose of each stream if it has not been logged yet."""
+        for kind, entity in (("est", EST_POSE), ("truth", TRUTH_POSE)):
+            dec = self._poses[kind]
+            if dec.pending is not None:
+                t, p, q = dec.pending
+                _send_poses(self.rec, entity, _row_blocks(t), p, q)
+                dec.pending = None
 
     def _emit_errors(self, err: dict[str, np.ndarray], diag: np.ndarray | None) -> None:
         if len(err["t_ns"]) == 0:
@@ -1157,6 +1285,8 @@ def log_trajectory(
     recording: rr_types.RecordingStream | None = None,
     chunk_points: int = 256,
     view_coordinates: str = "RIGHT_HAND_Z_UP",
+    pose_rate_hz: float | None = DEFAULT_POSE_RATE_HZ,
+    full_rate_poses: int = DEFAULT_FULL_RATE_POSES,
 ) -> None:
     """Log a whole estimated trajectory (and optionally its ground truth) in batches.
 
@@ -1201,6 +1331,13 @@ def log_trajectory(
         Points per line-strip chunk entity (default 256).
     view_coordinates : str, optional
         :class:`rerun.ViewCoordinates` constant for ``world`` (default ``"RIGHT_HAND_Z_UP"``).
+    pose_rate_hz : float or None, optional
+        Rate [Hz of IMU time] of the pose transforms (estimate and truth) beyond the first
+        ``full_rate_poses`` samples (default 30; None: every sample); the last sample always
+        has its pose. See :class:`RerunLogger`.
+    full_rate_poses : int, optional
+        Samples of each stream logged with every pose before ``pose_rate_hz`` applies
+        (default 12 000, one minute at 200 Hz).
 
     Raises
     ------
@@ -1228,6 +1365,8 @@ def log_trajectory(
         max_geometry_points=max_geometry_points,
         chunk_points=chunk_points,
         view_coordinates=view_coordinates,
+        pose_rate_hz=pose_rate_hz,
+        full_rate_poses=full_rate_poses,
     )
     try:
         logger.log_states(t, q, p, v, bg, ba, P_diag=diag, P_pp=pp)
