@@ -531,13 +531,14 @@ class _TimeColumn:
     """``rerun.TimeColumnLike`` on :data:`TIMELINE`: exact int64 nanoseconds, arrow duration[ns].
 
     One private copy of the stamps wrapped without conversion (``rr.TimeColumn`` makes two
-    passes); a column can be shared by all entities logged at the same stamps.
+    passes); a column can be shared by all entities logged at the same stamps. With
+    ``copy=False``, ``t_ns`` must already be a private int64 array (rerun encodes later).
     """
 
-    def __init__(self, t_ns: np.ndarray) -> None:
+    def __init__(self, t_ns: np.ndarray, copy: bool = True) -> None:
         import pyarrow as pa
 
-        t = np.array(t_ns, dtype=np.int64).reshape(-1)  # a copy: rerun encodes later
+        t = (np.array if copy else np.asarray)(t_ns, dtype=np.int64).reshape(-1)
         self._array = pa.array(t.view("timedelta64[ns]"), pa.duration("ns"))
 
     def timeline_name(self) -> str:
@@ -564,8 +565,9 @@ def _row_blocks(t_ns: np.ndarray) -> list[tuple[int, int, _TimeColumn]]:
     Entities logged at the same stamps share these blocks (and their time columns).
     """
     n = len(t_ns)
+    t = np.array(t_ns, dtype=np.int64).reshape(-1)  # one private copy for all blocks
     return [
-        (a, min(a + _CHUNK_ROWS, n), _time_column(t_ns[a : a + _CHUNK_ROWS]))
+        (a, min(a + _CHUNK_ROWS, n), _TimeColumn(t[a : a + _CHUNK_ROWS], copy=False))
         for a in range(0, n, _CHUNK_ROWS)
     ]
 
@@ -585,31 +587,41 @@ def _packed(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
-def _band_rows(value: np.ndarray | None, var: np.ndarray | None, scale: float) -> np.ndarray:
+def _band_rows(
+    value: np.ndarray | None,
+    var: np.ndarray | None,
+    scale: float,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
     """Rows ``[c, c + 3σ, c - 3σ]`` (m, 9) with ``c = scale · value``, ``σ = scale · sqrt(var)``.
 
     Without ``value`` the rows are ``[+3σ, -3σ]`` (m, 6), without ``var`` just ``c`` (m, 3).
-    Whole-column numpy operations on contiguous (m, 3) arrays, placed into one new
-    C-contiguous buffer (the arrow values, zero-copy). A negative variance gives NaN bounds.
+    Whole-column numpy operations on contiguous (m, 3) arrays, placed into ``out`` (a
+    C-contiguous float64 (m, k) buffer, the arrow values, zero-copy; a new one if None), which
+    is returned. A negative variance gives NaN bounds.
     """
     c = None
     if value is not None:
         c = np.multiply(_packed(value), scale) if scale != 1.0 else _packed(value)
+    m = (c if c is not None else var).shape[0]
+    k = (0 if c is None else 3) + (0 if var is None else 6)
+    if out is None:
+        out = np.empty((m, k))
+    o = out.view(_XYZ)  # (m, k / 3) items of three float64
     if var is None:
-        return np.array(c)  # a copy: rerun encodes it after this call returns
+        o[:, 0] = c.view(_XYZ)[:, 0]
+        return out
     with np.errstate(invalid="ignore"):
         s3 = np.sqrt(_packed(var))
     s3 *= 3.0 * scale
-    m = s3.shape[0]
-    out = np.empty((m, 2 if c is None else 3), _XYZ)
     if c is None:
-        out[:, 0] = s3.view(_XYZ)[:, 0]
-        out[:, 1] = np.negative(s3, out=s3).view(_XYZ)[:, 0]
+        o[:, 0] = s3.view(_XYZ)[:, 0]
+        o[:, 1] = np.negative(s3, out=s3).view(_XYZ)[:, 0]
     else:
-        out[:, 0] = c.view(_XYZ)[:, 0]
-        out[:, 1] = np.add(c, s3).view(_XYZ)[:, 0]
-        out[:, 2] = np.subtract(c, s3, out=s3).view(_XYZ)[:, 0]
-    return out.view(np.float64).reshape(m, -1)
+        o[:, 0] = c.view(_XYZ)[:, 0]
+        o[:, 1] = np.add(c, s3).view(_XYZ)[:, 0]
+        o[:, 2] = np.subtract(c, s3, out=s3).view(_XYZ)[:, 0]
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -1122,9 +1134,15 @@ class RerunLogger:
         self._style(entity, label, value is not None, var is not None)
         descr = rr.Scalars.descriptor_scalars()
         offsets = np.arange(0, _CHUNK_ROWS * k + 1, k, dtype=np.int32)
+        # one buffer for all rows (a single large allocation: far fewer page faults than one
+        # per block), filled and sent block by block
+        rows_all = np.empty((blocks[-1][1], k))
         for a, b, tcol in blocks:
             rows = _band_rows(
-                None if value is None else value[a:b], None if var is None else var[a:b], scale
+                None if value is None else value[a:b],
+                None if var is None else var[a:b],
+                scale,
+                out=rows_all[a:b],
             )
             # zero-copy: one float64 arrow array of the (m, k) rows, offsets every k values
             column = rr.ComponentColumn(
