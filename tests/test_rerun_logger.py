@@ -302,6 +302,25 @@ def test_log_trajectory_in_row_blocks(tmp_path, monkeypatch):
     np.testing.assert_allclose(ea[:, 3:6], 3 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=1e-12)
 
 
+def test_attitude_error_and_slerp_in_blocks(monkeypatch):
+    # long inputs are processed in blocks of _CHUNK_ROWS: same results as scipy
+    monkeypatch.setattr(rl, "_CHUNK_ROWS", 7)
+    q_est = Rotation.random(40, random_state=11).as_quat()
+    q_true = (Rotation.from_quat(q_est) * Rotation.from_rotvec(0.3 * np.ones((40, 3)))).as_quat()
+    q_true[::3] *= -1.0  # the same rotations
+    want = (Rotation.from_quat(q_est).inv() * Rotation.from_quat(q_true)).as_rotvec()
+    np.testing.assert_allclose(rl._attitude_error(q_est, q_true), want, atol=1e-12)
+    # slerp in blocks: scipy's Slerp at 40 points between 5 keys (up to the sign of q)
+    from scipy.spatial.transform import Slerp
+
+    xp = np.array([0.0, 1.0, 2.5, 3.0, 4.0])
+    keys = Rotation.random(5, random_state=12)
+    x = np.linspace(0.0, 4.0, 40)
+    got = rl._slerp(xp, keys.as_quat(), x)
+    want = Slerp(xp, keys)(x).as_quat()
+    np.testing.assert_allclose(got * np.sign(np.sum(got * want, 1))[:, None], want, atol=1e-12)
+
+
 def test_stored_types_match_rerun_archetypes(tmp_path):
     # columns built directly as arrow arrays (scalars, stamps, path strips) must have exactly the
     # types of rerun's own converters: the viewer rejects others (e.g. float32 Scalars)

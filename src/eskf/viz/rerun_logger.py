@@ -296,10 +296,22 @@ def _attitude_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     perturbation ``R_true = R_est · exp(⌊δθ×⌋)`` (``conventions.md`` §4), so
     ``δθ = Log(R_estᵀ R_true)``, computed from the Hamilton product ``d = q_est* ⊗ q_true``
     (on xyzw rows made contiguous per component; the product is normalised once, which is
-    the same as normalising both factors).
+    the same as normalising both factors). Long inputs are processed in blocks of
+    :data:`_CHUNK_ROWS` rows: the temporaries stay in the cache and are not fresh memory
+    (page faults) while rerun's writer runs.
     """
-    ax, ay, az, aw = np.ascontiguousarray(np.asarray(q_est, dtype=float).T)
-    bx, by, bz, bw = np.ascontiguousarray(np.asarray(q_true, dtype=float).T)
+    q_est = np.asarray(q_est, dtype=float)
+    q_true = np.asarray(q_true, dtype=float)
+    m = q_est.shape[0]
+    if m > _CHUNK_ROWS:
+        out = np.empty((m, 3))
+        for a in range(0, m, _CHUNK_ROWS):
+            out[a : a + _CHUNK_ROWS] = _attitude_error(
+                q_est[a : a + _CHUNK_ROWS], q_true[a : a + _CHUNK_ROWS]
+            )
+        return out
+    ax, ay, az, aw = np.ascontiguousarray(q_est.T)
+    bx, by, bz, bw = np.ascontiguousarray(q_true.T)
     x = aw * bx - ax * bw - ay * bz + az * by
     y = aw * by + ax * bz - ay * bw - az * bx
     z = aw * bz - ax * by + ay * bx - az * bw
@@ -318,7 +330,15 @@ def _attitude_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
 
 
 def _slerp(xp: np.ndarray, qp: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions ``qp`` (K, 4) given at sorted ``xp``."""
+    """Spherical linear interpolation of unit quaternions ``qp`` (K, 4) given at sorted ``xp``.
+
+    Long ``x`` is processed in blocks of :data:`_CHUNK_ROWS` (see :func:`_attitude_error`).
+    """
+    if x.shape[0] > _CHUNK_ROWS:
+        out = np.empty((x.shape[0], 4))
+        for a in range(0, x.shape[0], _CHUNK_ROWS):
+            out[a : a + _CHUNK_ROWS] = _slerp(xp, qp, x[a : a + _CHUNK_ROWS])
+        return out
     i = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, len(xp) - 2)
     x0, x1 = xp[i], xp[i + 1]
     u = ((x - x0) / (x1 - x0))[:, None]
