@@ -1,19 +1,24 @@
 """Time :func:`eskf.viz.rerun_logger.log_trajectory` on a synthetic 1-hour 200 Hz run.
 
 Usage: ``python scripts/bench_rerun.py [--samples N] [--full-P] [--truth | --truth-shifted]
-[--all] [--repeat R] [--dir DIR]``.
+[--all] [--pose-rate-hz HZ|full ...] [--repeat R] [--dir DIR]``.
 
 Each configuration writes an ``.rrd`` file (in a temporary directory, removed after each run so
 that page-cache growth does not slow later runs) ``--repeat`` times; with several configurations
-(``--all``) the runs are interleaved, so that load changes on a shared machine hit all of them
-alike. One line per configuration, for example::
+(``--all``, several ``--pose-rate-hz`` values) the runs are interleaved, so that load changes on
+a shared machine hit all of them alike. One line per configuration, for example::
 
-    log_trajectory 720000 samples (1.00 h at 200 Hz) P=(N,15) truth=no: median 0.412 s
-    (min 0.380, max 0.470, 5 runs), .rrd 223.2 MiB
+    log_trajectory 720000 samples (1.00 h at 200 Hz) P=(N,15) truth=no poses=30 Hz: median
+    0.390 s (min 0.350, max 0.470, 5 runs), .rrd 200.2 MiB; CPU python 0.19 s, rerun threads
+    0.35 s
 
-The default configuration (``P=(N,15)``, no truth) is what ``eskf propagate --rrd`` logs.
-The median is the figure to quote; the wall time includes rerun's own encoding of the file
-(``close`` waits for it).
+The default configuration (``P=(N,15)``, no truth, default pose rate) is what
+``eskf propagate --rrd`` logs; ``--pose-rate-hz full 30`` compares every pose (the logger
+before pose decimation) with the default. The median is the figure to quote; the wall time
+includes rerun's own encoding of the file (``close`` waits for it). The CPU split (medians):
+the calling thread (numpy work and rerun's conversion in ``send_columns``) and all other
+threads (rerun's file writer: arrow IPC, LZ4, write); with a free second core the wall time is
+about the larger of the two, on a loaded machine about their sum.
 """
 
 from __future__ import annotations
@@ -73,6 +78,14 @@ def main() -> None:
         action="store_true",
         help="every configuration: P (N,15) and (N,15,15), each without / with / shifted truth",
     )
+    ap.add_argument(
+        "--pose-rate-hz",
+        nargs="+",
+        default=None,
+        metavar="HZ",
+        help="pose rate(s) of IMU time beyond the first full_rate_poses samples; 'full' = every "
+        "pose (default: the logger's default)",
+    )
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dir", default=None, help="directory for the temporary .rrd files")
     args = ap.parse_args()
@@ -82,20 +95,28 @@ def main() -> None:
 
     rl._rr()
     t_import = time.perf_counter() - t0
+    rates = [
+        None if r == "full" else float(r)
+        for r in (args.pose_rate_hz or [str(rl.DEFAULT_POSE_RATE_HZ)])
+    ]
     if args.all:
-        configs = [(fp, tr) for fp in (False, True) for tr in ("no", "same", "shifted")]
+        cases = [(fp, tr) for fp in (False, True) for tr in ("no", "same", "shifted")]
     else:
         mode = "shifted" if args.truth_shifted else "same" if args.truth else "no"
-        configs = [(args.full_P, mode)]
-    datasets = {fp: synthetic(args.samples, fp, np.random.default_rng(0)) for fp, _ in configs}
+        cases = [(args.full_P, mode)]
+    configs = [(fp, tr, rate) for fp, tr in cases for rate in rates]
+    datasets = {fp: synthetic(args.samples, fp, np.random.default_rng(0)) for fp, _ in cases}
     times: dict[tuple, list[float]] = {c: [] for c in configs}
+    cpu_py: dict[tuple, list[float]] = {c: [] for c in configs}
+    cpu_rr: dict[tuple, list[float]] = {c: [] for c in configs}
     sizes: dict[tuple, int] = {}
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         path = os.path.join(tmp, "bench.rrd")
         for _ in range(args.repeat):
-            for fp, mode in configs:
+            for fp, mode, rate in configs:
                 data = datasets[fp]
                 truth = make_truth(data, mode)
+                c_proc, c_thread = time.process_time(), time.thread_time()
                 t0 = time.perf_counter()
                 rl.log_trajectory(
                     path,
@@ -107,18 +128,27 @@ def main() -> None:
                     data["ba"],
                     data["P"],
                     truth=truth,
+                    pose_rate_hz=rate,
                 )
-                times[(fp, mode)].append(time.perf_counter() - t0)
-                sizes[(fp, mode)] = os.path.getsize(path)
+                key = (fp, mode, rate)
+                times[key].append(time.perf_counter() - t0)
+                py = time.thread_time() - c_thread
+                cpu_py[key].append(py)
+                cpu_rr[key].append(time.process_time() - c_proc - py)  # rerun's threads
+                sizes[key] = os.path.getsize(path)
                 os.remove(path)
     hours = args.samples / 200 / 3600
-    for fp, mode in configs:
-        ts = times[(fp, mode)]
+    for key in configs:
+        fp, mode, rate = key
+        ts = times[key]
         print(
             f"log_trajectory {args.samples} samples ({hours:.2f} h at 200 Hz) "
-            f"P={'(N,15,15)' if fp else '(N,15)'} truth={mode}: "
+            f"P={'(N,15,15)' if fp else '(N,15)'} truth={mode} "
+            f"poses={'all' if rate is None else f'{rate:g} Hz'}: "
             f"median {statistics.median(ts):.3f} s (min {min(ts):.3f}, max {max(ts):.3f}, "
-            f"{len(ts)} runs), .rrd {sizes[(fp, mode)] / 2**20:.1f} MiB"
+            f"{len(ts)} runs), .rrd {sizes[key] / 2**20:.1f} MiB; "
+            f"CPU python {statistics.median(cpu_py[key]):.2f} s, "
+            f"rerun threads {statistics.median(cpu_rr[key]):.2f} s"
         )
     print(f"(rerun import {t_import:.2f} s, not included)")
 
