@@ -348,6 +348,15 @@ def test_stored_types_match_rerun_archetypes(tmp_path):
         assert types[(entity, "Scalars:scalars")] == rerun_type(rr.Scalars.columns(scalars=[1.0]))
     for entity in (rl.EST_POSE, rl.PLOT_VELOCITY, rl.EST_PATH, rl.EST_COV):
         assert types[(entity, "imu_time")] == pa.duration("ns")
+    # columns of rerun's converters copied into arrow memory keep their types
+    pose = rr.Transform3D.columns(translation=d["p"][:2], quaternion=d["q"][:2])
+    for col in pose:
+        name = col.component_descriptor().component
+        assert types[(rl.EST_POSE, name)] == col.as_arrow_array().type, name
+    ell = rr.Ellipsoids3D.columns(centers=d["p"][:2], half_sizes=d["p"][:2], quaternions=d["q"][:2])
+    for col in ell:
+        name = col.component_descriptor().component
+        assert types[(rl.EST_COV, name)] == col.as_arrow_array().type, name
 
 
 def test_negative_variance_gives_nan_bounds(tmp_path):

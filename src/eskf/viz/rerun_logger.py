@@ -499,9 +499,11 @@ class _StripBuilder:
                     indexes=[_time_column(t_ns[i + first : i + take])],
                     columns=[
                         _prefix_strips_column(chunk, lengths),
-                        *rr.LineStrips3D.columns(
-                            colors=np.tile(np.array(self.rgb, dtype=np.uint8), (n, 1)),
-                            radii=np.full(n, radius, dtype=np.float32),
+                        *_owned_columns(
+                            rr.LineStrips3D.columns(
+                                colors=np.tile(np.array(self.rgb, dtype=np.uint8), (n, 1)),
+                                radii=np.full(n, radius, dtype=np.float32),
+                            )
                         ),
                     ],
                 )
@@ -515,7 +517,8 @@ class _StripBuilder:
 def _prefix_strips_column(points: np.ndarray, lengths: np.ndarray) -> Any:
     """``LineStrips3D:strips`` column, row r = one strip ``points[:lengths[r]]`` (float32).
 
-    Built as arrow arrays in one gather (rerun's converter takes ~25 µs per strip).
+    Built as arrow arrays in one gather (rerun's converter takes ~25 µs per strip), in arrow
+    memory (see :func:`_arrow_empty`).
     """
     rr = _rr()
     import pyarrow as pa
@@ -523,14 +526,62 @@ def _prefix_strips_column(points: np.ndarray, lengths: np.ndarray) -> Any:
     ends = np.cumsum(lengths)
     starts = ends - lengths
     idx = np.arange(ends[-1]) - np.repeat(starts, lengths)
-    flat = pa.array(points[idx].astype(np.float32).reshape(-1))
+    flat = _arrow_array(points[idx].reshape(-1), np.float32, pa.float32())
+    offsets = np.concatenate([[0], ends])
     strips = pa.ListArray.from_arrays(
-        np.concatenate([[0], ends]).astype(np.int32),
+        _arrow_array(offsets, np.int32, pa.int32()),
         pa.FixedSizeListArray.from_arrays(flat, type=rr.encodings.Vec3DBatch._ARROW_DATATYPE),
         type=rr.components.LineStrip3DBatch._ARROW_DATATYPE,
     )
     descr = rr.LineStrips3D.descriptor_strips()
     return rr.ComponentColumn(descr, _ArrowBatch(strips, descr))
+
+
+def _arrow_empty(n: int, dtype: Any) -> tuple[Any, np.ndarray]:
+    """An uninitialised buffer of ``n`` items from pyarrow's memory pool and a numpy view of it.
+
+    Arrays handed to rerun live in arrow memory, not numpy memory: rerun's writer thread frees
+    each chunk after encoding it, and freeing an arrow array that wraps numpy memory needs the
+    GIL, so it waits (up to the 5 ms switch interval per chunk) while this thread computes the
+    next blocks; arrow memory is freed without the GIL (and pyarrow's pool reuses it: fewer page
+    faults). The numpy view must not outlive the filling.
+
+    Returns
+    -------
+    buffer : pyarrow.Buffer
+        ``n * itemsize`` bytes.
+    view : ndarray, shape (n,)
+        Writable view of ``buffer`` with ``dtype``.
+    """
+    import pyarrow as pa
+
+    dt = np.dtype(dtype)
+    buf = pa.allocate_buffer(n * dt.itemsize)
+    return buf, np.frombuffer(buf, dtype=dt)
+
+
+def _arrow_array(values: np.ndarray, dtype: Any, arrow_type: Any) -> Any:
+    """1-D ``values`` copied (cast to ``dtype``) into a new arrow array of ``arrow_type``."""
+    import pyarrow as pa
+
+    n = values.shape[0]
+    buf, view = _arrow_empty(n, dtype)
+    view[:] = values
+    return pa.Array.from_buffers(arrow_type, n, [None, buf])
+
+
+def _owned_columns(columns: Any) -> list[_ArrowBatch]:
+    """rerun component columns (e.g. ``rr.Transform3D.columns(...)``) copied into arrow memory.
+
+    rerun's converters wrap numpy memory (see :func:`_arrow_empty`); ``pa.concat_arrays`` of one
+    array is a deep copy into pyarrow's pool, with the same type.
+    """
+    import pyarrow as pa
+
+    return [
+        _ArrowBatch(pa.concat_arrays([c.as_arrow_array()]), c.component_descriptor())
+        for c in columns
+    ]
 
 
 class _ArrowBatch:
@@ -550,16 +601,20 @@ class _ArrowBatch:
 class _TimeColumn:
     """``rerun.TimeColumnLike`` on :data:`TIMELINE`: exact int64 nanoseconds, arrow duration[ns].
 
-    One private copy of the stamps wrapped without conversion (``rr.TimeColumn`` makes two
-    passes); a column can be shared by all entities logged at the same stamps. With
-    ``copy=False``, ``t_ns`` must already be a private int64 array (rerun encodes later).
+    One private copy of the stamps in arrow memory (:func:`_arrow_empty`), wrapped without
+    conversion (``rr.TimeColumn`` makes two passes); a column can be shared by all entities
+    logged at the same stamps. ``buffer`` (a ``pyarrow.Buffer`` of int64 stamps, e.g. a slice of
+    a larger one) is used instead of a copy when given.
     """
 
-    def __init__(self, t_ns: np.ndarray, copy: bool = True) -> None:
+    def __init__(self, t_ns: np.ndarray | None, buffer: Any = None) -> None:
         import pyarrow as pa
 
-        t = (np.array if copy else np.asarray)(t_ns, dtype=np.int64).reshape(-1)
-        self._array = pa.array(t.view("timedelta64[ns]"), pa.duration("ns"))
+        if buffer is None:
+            t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+            buffer, view = _arrow_empty(t.shape[0], np.int64)
+            view[:] = t
+        self._array = pa.Array.from_buffers(pa.duration("ns"), buffer.size // 8, [None, buffer])
 
     def timeline_name(self) -> str:
         return TIMELINE
@@ -585,11 +640,13 @@ def _row_blocks(t_ns: np.ndarray) -> list[tuple[int, int, _TimeColumn]]:
     Entities logged at the same stamps share these blocks (and their time columns).
     """
     n = len(t_ns)
-    t = np.array(t_ns, dtype=np.int64).reshape(-1)  # one private copy for all blocks
-    return [
-        (a, min(a + _CHUNK_ROWS, n), _TimeColumn(t[a : a + _CHUNK_ROWS], copy=False))
-        for a in range(0, n, _CHUNK_ROWS)
-    ]
+    buf, view = _arrow_empty(n, np.int64)  # one private copy for all blocks
+    view[:] = np.asarray(t_ns).reshape(-1)
+    blocks = []
+    for a in range(0, n, _CHUNK_ROWS):
+        b = min(a + _CHUNK_ROWS, n)
+        blocks.append((a, b, _TimeColumn(None, buffer=buf.slice(8 * a, 8 * (b - a)))))
+    return blocks
 
 
 #: Three float64 as one 24-byte item: moving (m, 3) rows between row layouts becomes a 1-D
@@ -1153,24 +1210,26 @@ class RerunLogger:
             return
         self._style(entity, label, value is not None, var is not None)
         descr = rr.Scalars.descriptor_scalars()
-        offsets = np.arange(0, _CHUNK_ROWS * k + 1, k, dtype=np.int32)
-        # one buffer for all rows (a single large allocation: far fewer page faults than one
-        # per block), filled and sent block by block
-        rows_all = np.empty((blocks[-1][1], k))
+        m_max = max(b - a for a, b, _ in blocks)
+        offsets = _arrow_array(np.arange(0, m_max * k + 1, k), np.int32, pa.int32())
+        # one arrow buffer for all rows (one large allocation, in arrow memory: see
+        # _arrow_empty), filled and sent block by block as zero-copy slices
+        buf, rows_all = _arrow_empty(blocks[-1][1] * k, np.float64)
+        rows_all = rows_all.reshape(-1, k)
         for a, b, tcol in blocks:
-            rows = _band_rows(
+            _band_rows(
                 None if value is None else value[a:b],
                 None if var is None else var[a:b],
                 scale,
                 out=rows_all[a:b],
             )
-            # zero-copy: one float64 arrow array of the (m, k) rows, offsets every k values
-            column = rr.ComponentColumn(
-                descr,
-                _ArrowBatch(pa.array(rows.reshape(-1)), descr),
-                offsets=offsets[: b - a + 1],
+            values = pa.Array.from_buffers(
+                pa.float64(), (b - a) * k, [None, buf.slice(8 * k * a, 8 * k * (b - a))]
             )
+            # rows of k scalars: list<float64> with offsets every k values
+            column = _ArrowBatch(pa.ListArray.from_arrays(offsets[: b - a + 1], values), descr)
             self.rec.send_columns(entity, indexes=[tcol], columns=[column])
+        del rows_all  # the numpy view; the buffer lives on in the sent chunks
 
     def _emit_estimates(
         self,
@@ -1211,8 +1270,10 @@ class RerunLogger:
         rec.send_columns(
             EST_COV,
             indexes=[_time_column(tg[ok])],
-            columns=rr.Ellipsoids3D.columns(
-                centers=p[gidx][ok], half_sizes=half[ok], quaternions=quat[ok]
+            columns=_owned_columns(
+                rr.Ellipsoids3D.columns(
+                    centers=p[gidx][ok], half_sizes=half[ok], quaternions=quat[ok]
+                )
             ),
         )
 
@@ -1284,7 +1345,7 @@ def _send_poses(
         rec.send_columns(
             entity,
             indexes=[tcol],
-            columns=rr.Transform3D.columns(translation=p[a:b], quaternion=q[a:b]),
+            columns=_owned_columns(rr.Transform3D.columns(translation=p[a:b], quaternion=q[a:b])),
         )
 
 
