@@ -503,6 +503,28 @@ def test_out_in_place_and_into_buffer(backend, n, K):
     assert np.array_equal(r_in.Phi, want.Phi) and np.array_equal(r_in.Qd, want.Qd)
 
 
+@pytest.mark.parametrize("backend", ["auto", "reference"])
+def test_qd_is_the_accumulated_noise_and_independent_of_later_changes_to_P(backend):
+    """``Qd`` (formed on first access on the compiled path) is ``P_II(t_end) − Φ P_II(t0) Φᵀ`` of the
+    call, symmetric, cached, and not affected by a later in-place change of ``P`` (a Filter update)."""
+    frame, s0, P, t, w, a, t_end = _vio_inputs(3, n=30)
+    prop = Propagator(frame, NOISE, backend=backend)
+    Pi = P.copy()
+    r = prop.propagate(s0, Pi, t, w, a, t_end=t_end, out=Pi)
+    want = Pi[:15, :15] - r.Phi @ P[:15, :15] @ r.Phi.T
+    want = 0.5 * (want + want.T)
+    Pi[:] = np.eye(Pi.shape[0])  # e.g. an update written in place afterwards
+    Qd = r.Qd
+    assert Qd is r.Qd
+    assert np.array_equal(Qd, Qd.T)
+    assert np.abs(Qd - want).max() <= 1e-12 * np.abs(want).max()
+    assert np.linalg.eigvalsh(Qd).min() > -1e-12 * np.abs(Qd).max()
+    # one step from the same state: Qd equals the single-interval discretisation's noise
+    one = prop.propagate(s0, P[:15, :15], t[:2], w[:2], a[:2], t_end=t[1])
+    ref = Propagator(frame, NOISE, backend="reference").propagate(s0, P[:15, :15], t[:2], w[:2], a[:2], t_end=t[1])
+    assert np.abs(one.Qd - ref.Qd).max() <= 1e-9 * np.abs(ref.Qd).max()
+
+
 def test_out_rejected_and_untouched_on_error():
     frame, s0, P, t, w, a, t_end = _vio_inputs(2)
     prop = Propagator(frame, NOISE)

@@ -4,8 +4,8 @@
 Python and numba argument handling, not in the kernel (~0.5 µs per sample). :func:`propagate_call`
 does the whole compiled part of a call in one dispatch (returning one array): validation and nodes
 (:func:`eskf._fast_prep.prepare_nodes`), the closed-form local kernel
-(:func:`eskf._fast._run_local`), ``Φ_acc``, ``Qd_acc``, the IMU–clone cross-covariance written into a
-new ``P`` and a Cholesky factorisation of the final IMU block (the health check; the numpy
+(:func:`eskf._fast._run_local`), ``Φ_acc``, the IMU block before and after (``Qd_acc`` is formed
+from them only when a caller reads it), the IMU–clone cross-covariance written into ``P_out`` and a Cholesky factorisation of the final IMU block (the health check; the numpy
 eigenvalue check runs only when it fails). :func:`predict_call` is the same for
 :meth:`~eskf.propagator.Propagator.predict_pose` (nominal state only).
 
@@ -22,8 +22,9 @@ Packed arguments (built by the propagator):
     ``[sample model id, integrator id, hold, record (0/1/2), gap policy is "error", local,
     rotating, gravity mode]`` (the last three for :func:`predict_call`; ``local``: non-rotating
     frame with constant gravity).
-``x`` (16,) float64
-    ``[q (4), bg, v, ba, p]``.
+``q, bg, v, ba, p`` (4,), (3,) float64
+    The state's arrays as they are (read-only views; copied into the call's working state ``x``,
+    so Python never concatenates them).
 """
 
 from __future__ import annotations
@@ -31,18 +32,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._fast import _FM, _phi_x_phit, _rk4_local, _run_local, _step
+from ._fast import _FM, _rk4_local, _run_local, _step
 from ._fast_prep import OK, prepare_nodes
 
-__all__ = ["propagate_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_QD"]
+__all__ = ["propagate_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_P0", "O_P1"]
 
 GAP_ERROR = 100  # status: gaps found with gap_policy="error" (the kernel did not run)
 N_FPAR = 25
 # ``out`` (N_OUT,) float64, filled by the calls:
 # [0:8]  status, index, n_dup, n_used, n_gaps, i_longest_gap, cholesky_ok, M (nodes)
 # [8:12] max_dt, asymmetry of the final IMU block, start and end time of the longest gap
-# [12:28] x at t_end, [28:253] Φ_acc (15×15, C order), [253:478] Qd_acc
-O_X, O_PHI, O_QD, N_OUT = 12, 28, 253, 478
+# [12:28] x at t_end, [28:253] Φ_acc (15×15, C order), [253:478] P_II at t0, [478:703] P_II at
+# t_end (the propagator computes Qd_acc = P_II(t_end) - Φ_acc P_II(t0) Φ_accᵀ from them when asked:
+# ~2 µs of a VIO call that most callers never read)
+O_X, O_PHI, O_P0, O_P1, N_OUT = 12, 28, 253, 478, 703
 
 
 @njit(cache=True, fastmath=_FM)
@@ -136,6 +139,18 @@ def _prepare(t, w, a, fpar, model, gap, gap_is_error, out):
     return tau, U0, Um, U1, ok
 
 
+@njit(cache=True, inline="always")
+def _pack(q, bg, v, ba, p, x):
+    """The working state ``x (16,) = [q, bg, v, ba, p]``."""
+    for i in range(4):
+        x[i] = q[i]
+    for i in range(3):
+        x[4 + i] = bg[i]
+        x[7 + i] = v[i]
+        x[10 + i] = ba[i]
+        x[13 + i] = p[i]
+
+
 @njit(cache=True)
 def _unpack(x, fpar):
     """Views of the state ``x = [q, bg, v, ba, p]`` and of the frame parameters packed in ``fpar``.
@@ -147,7 +162,7 @@ def _unpack(x, fpar):
 
 
 @njit(cache=True, fastmath=_FM, nogil=True)
-def propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp, hPd, hP):
+def propagate_call(t, w, a, q0, bg0, v0, ba0, p0, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp, hPd, hP):
     """The compiled part of one local-frame propagation, the new covariance into ``P_out`` (n×n).
 
     ``same``: ``P_out`` is ``P`` (in place). Fills ``out`` (see ``N_OUT``); returns whether the status
@@ -166,13 +181,18 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp
     if record:
         for k in range(M):
             htau[k] = tau[k]
+    # the working state x (16,), the IMU block before (P0) and after (Pii): one allocation
+    ws = np.empty(466)
+    x = ws[0:16]
+    _pack(q0, bg0, v0, ba0, p0, x)
     q, bg, v, ba, p, wG, gvec, gpar = _unpack(x, fpar)
     qc = fpar[4:16]
-    P0 = np.empty((15, 15))
+    P0 = ws[16:241].reshape(15, 15)
+    Pii = ws[241:466].reshape(15, 15)
     for i in range(15):
         for j in range(15):
             P0[i, j] = P[i, j]
-    Pii = P0.copy()
+            Pii[i, j] = P[i, j]
     Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba, Pii, qc, wG, gvec, gpar, method, hold,
                      record, hq, hv, hp, hPd, hP)
     finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same)
@@ -181,8 +201,8 @@ def propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp
 
 @njit(cache=True, fastmath=_FM)
 def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
-    """The end of :func:`propagate_call` after the kernel: state, ``Φ_acc``, ``Qd_acc`` and health into
-    ``out``, the new covariance into ``P_out`` (``P0``: the IMU block before, ``Pii`` after the kernel).
+    """The end of :func:`propagate_call` after the kernel: state, ``Φ_acc``, the IMU block before
+    (``P0``) and after (``Pii``) and the health into ``out``, the new covariance into ``P_out``.
     """
     for i in range(4):
         out[O_X + i] = q[i]
@@ -191,14 +211,11 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
         out[O_X + 7 + i] = v[i]
         out[O_X + 10 + i] = x[10 + i]
         out[O_X + 13 + i] = p[i]
-    # Qd_acc = P_II(t_end) - Φ P_II(t0) Φᵀ, symmetrised
-    wf = np.empty(450)  # Φ P0 Φᵀ, then the Cholesky factor (15×15 each)
-    S = wf[0:225].reshape(15, 15)
-    _phi_x_phit(Phi, P0, S)
     for i in range(15):
         for j in range(15):
             out[O_PHI + 15 * i + j] = Phi[i, j]
-            out[O_QD + 15 * i + j] = 0.5 * ((Pii[i, j] - S[i, j]) + (Pii[j, i] - S[j, i]))
+            out[O_P0 + 15 * i + j] = P0[i, j]
+            out[O_P1 + 15 * i + j] = Pii[i, j]
     _write_P(P, Pii, Phi, P_out, same)
     # health: asymmetry and a Cholesky factorisation of the IMU block
     asym = 0.0
@@ -208,15 +225,17 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
             if d > asym:
                 asym = d
     out[9] = asym
-    out[6] = 1.0 if _cholesky_ok(Pii, wf[225:450].reshape(15, 15)) else 0.0
+    out[6] = 1.0 if _cholesky_ok(Pii, P0) else 0.0  # P0 (copied into out above) holds the factor
 
 
 @njit(cache=True, fastmath=_FM, nogil=True)
-def predict_call(t, w, a, x, fpar, ipar, out):
+def predict_call(t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, out):
     """Nominal state only, into ``out[O_X:O_X + 16]`` (status etc. as :func:`propagate_call`)."""
     tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], ipar[4] != 0, out)
     if not ok:
         return
+    x = np.empty(16)
+    _pack(q0, bg0, v0, ba0, p0, x)
     q, bg, v, ba, p, wG, gvec, gpar = _unpack(x, fpar)
     method = ipar[1]
     local = ipar[5] != 0

@@ -78,6 +78,13 @@ def _interp_in(tk, uk, n, x, j, model, out):
 
 
 @njit(cache=True)
+def _empty_nodes():
+    """The four empty arrays returned with a non-OK status."""
+    e2 = np.empty((0, 6))
+    return np.empty(0), e2, e2, e2
+
+
+@njit(cache=True)
 def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_float):
     """Validate samples and build the nodes of ``[t0, t_end]``.
 
@@ -85,11 +92,9 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
     i_longest_gap]``, ``out_float = [max_dt]``. On a non-OK status the arrays are empty.
     """
     n = t.shape[0]
-    e1 = np.empty(0)
-    e2 = np.empty((0, 6))
     if n == 0:
         out_int[0] = EMPTY
-        return e1, e2, e2, e2
+        return _empty_nodes()
     for i in range(n):
         ok = np.isfinite(t[i])
         for c in range(3):
@@ -97,34 +102,37 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
         if not ok:
             out_int[0] = NOT_FINITE
             out_int[1] = i
-            return e1, e2, e2, e2
-    keep = np.empty(n, dtype=np.int64)
-    nk = 1
-    keep[0] = 0
+            return _empty_nodes()
+    nk = 1  # samples kept: the first, and every one with a later stamp than its predecessor
     for i in range(1, n):
         d = t[i] - t[i - 1]
         if d < 0.0:
             out_int[0] = BACKWARDS
             out_int[1] = i
-            return e1, e2, e2, e2
+            return _empty_nodes()
         if d > 0.0:
-            keep[nk] = i
             nk += 1
     out_int[2] = n - nk
-    tk = np.empty(nk)
-    uk = np.empty((nk, 6))
-    for r in range(nk):
-        i = keep[r]
-        tk[r] = t[i]
-        for c in range(3):
-            uk[r, c] = w[i, c]
-            uk[r, 3 + c] = a[i, c]
+    # one allocation for tk (nk,), uk (nk, 6) and an interpolation buffer (6,) (a short VIO call
+    # pays per allocation)
+    kept = np.empty(7 * nk + 6)
+    tk = kept[0:nk]
+    uk = kept[nk:7 * nk].reshape(nk, 6)
+    buf = kept[7 * nk:7 * nk + 6]
+    r = 0
+    for i in range(n):
+        if i == 0 or t[i] > t[i - 1]:
+            tk[r] = t[i]
+            for c in range(3):
+                uk[r, c] = w[i, c]
+                uk[r, 3 + c] = a[i, c]
+            r += 1
     if t_end < t0:
         out_int[0] = BEFORE_STATE
-        return e1, e2, e2, e2
+        return _empty_nodes()
     if t0 < tk[0] - lim or t_end > tk[nk - 1] + lim:
         out_int[0] = COVERAGE
-        return e1, e2, e2, e2
+        return _empty_nodes()
     n_in = 0
     for r in range(nk):
         if tk[r] > t0 and tk[r] < t_end:
@@ -140,7 +148,10 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
                 tau[m] = tk[r]
                 m += 1
         tau[M - 1] = t_end
-    Um = np.empty((M - 1, 6))
+    # the inputs at the nodes Ue (M, 6) and at the midpoints Um (M-1, 6): views of one array
+    UW = np.empty((2 * M - 1, 6))
+    Ue = UW[0:M]
+    Um = UW[M:2 * M - 1]
     max_dt = 0.0
     n_gaps = 0
     i_gap = -1
@@ -157,24 +168,19 @@ def prepare_nodes(t, w, a, t0, t_end, model, lim, gap_threshold, out_int, out_fl
     out_int[4] = n_gaps
     out_int[5] = i_gap
     out_float[0] = max_dt
-    if model == 2:
-        U0 = np.empty((M - 1, 6))
-        U1 = np.empty((M - 1, 6))
+    if model == 2:  # hold: the held sample over the whole interval (U1 = U0)
         for k in range(M - 1):
             j = _last_at_or_before(tk, nk, tau[k])  # the held sample (clipped to 0)
             if j < 0:
                 j = 0
             for c in range(6):
-                U0[k, c] = uk[j, c]
+                Ue[k, c] = uk[j, c]
                 Um[k, c] = uk[j, c]
-                U1[k, c] = uk[j, c]
-        return tau, U0, Um, U1
-    # the inputs at the nodes, Ue (M, 6): U0 = Ue[:-1] and U1 = Ue[1:] are views (the end of one
-    # interval is the start of the next). Interior nodes are the kept samples r0, r0+1, ...: at a
-    # sample the interpolant is the sample itself (the Lagrange/linear weights are exactly 1 and 0),
-    # and the midpoint of the interval [tk[r], tk[r+1]] lies in it, so no search is needed there
-    Ue = np.empty((M, 6))
-    buf = np.empty(6)
+        return tau, Ue[0:M - 1], Um, Ue[0:M - 1]
+    # U0 = Ue[:-1] and U1 = Ue[1:] are views (the end of one interval is the start of the next).
+    # Interior nodes are the kept samples r0, r0+1, ...: at a sample the interpolant is the sample
+    # itself (the Lagrange/linear weights are exactly 1 and 0), and the midpoint of the interval
+    # [tk[r], tk[r+1]] lies in it, so no search is needed there
     r0 = 0
     while r0 < nk and tk[r0] <= t0:
         r0 += 1

@@ -24,7 +24,7 @@ own covariance bookkeeping.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -101,7 +101,9 @@ class PropagationResult:
     Phi : ndarray (15, 15)
         IMU error transition over the whole call, ``Φ(t_end, t0)``.
     Qd : ndarray (15, 15)
-        Accumulated discrete noise over the call.
+        Accumulated discrete noise over the call, ``P_II(t_end) − Φ P_II(t0) Φᵀ`` (symmetrised). A
+        property: the compiled path forms it on first access (from copies of the IMU block before
+        and after the call taken at call time, so later changes to ``P`` do not affect it).
     n_samples_used : int
         IMU samples strictly inside ``(t0, t_end)`` plus the two interpolated end nodes' sources.
     n_steps : int
@@ -120,7 +122,6 @@ class PropagationResult:
     state: NominalState
     P: np.ndarray
     Phi: np.ndarray
-    Qd: np.ndarray
     n_samples_used: int
     n_steps: int
     n_duplicates: int
@@ -128,17 +129,42 @@ class PropagationResult:
     max_dt: float
     health: CovarianceHealth | None
     history: PropagationHistory | None = None
+    # Qd (15, 15), or (P_II(t0), P_II(t_end)) to form it from on first access (see Qd)
+    _qd: np.ndarray | tuple | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def Qd(self) -> np.ndarray:
+        """Accumulated discrete noise ``P_II(t_end) − Φ P_II(t0) Φᵀ`` (15, 15), symmetrised."""
+        qd = self._qd
+        if type(qd) is tuple:
+            P0, P1 = qd
+            S = P1 - self.Phi @ P0 @ self.Phi.T
+            qd = 0.5 * (S + S.T)
+            _RESULT_QD(self, qd)  # cached (the value is a pure function of the fields)
+        return qd
 
 
 _RESULT_SET = tuple(PropagationResult.__dict__[f.name].__set__ for f in fields(PropagationResult))
+_RESULT_QD = _RESULT_SET[-1]
 
 
-def _result(*values) -> PropagationResult:
-    """``PropagationResult(*values)`` (all fields, in order) without the frozen dataclass's per-field
-    ``object.__setattr__`` (~3 µs of a ~25 µs VIO call)."""
+def _result(state, P, Phi, n_used, n_steps, n_dup, n_gaps, max_dt, health, history, qd) -> PropagationResult:
+    """``PropagationResult`` from all its fields, in order, without the frozen dataclass's per-field
+    ``object.__setattr__`` (~3 µs of a ~25 µs VIO call). ``qd``: ``Qd`` or ``(P_II(t0), P_II(t_end))``.
+    """
     r = object.__new__(PropagationResult)
-    for s, v in zip(_RESULT_SET, values, strict=True):
-        s(r, v)
+    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10 = _RESULT_SET
+    s0(r, state)
+    s1(r, P)
+    s2(r, Phi)
+    s3(r, n_used)
+    s4(r, n_steps)
+    s5(r, n_dup)
+    s6(r, n_gaps)
+    s7(r, max_dt)
+    s8(r, health)
+    s9(r, history)
+    s10(r, qd)
     return r
 
 
@@ -237,7 +263,7 @@ def _check_out(out, shape) -> None:
     if not isinstance(out, np.ndarray) or out.dtype != np.float64 or out.shape != shape:
         got = f"{type(out).__name__} {getattr(out, 'dtype', '')} {getattr(out, 'shape', '')}"
         raise ValueError(f"out must be a float64 array of shape {shape}, got {got}")
-    if not (out.flags.c_contiguous and out.flags.writeable):
+    if not out.flags.carray:  # C-contiguous, aligned and writable
         raise ValueError("out must be C-contiguous and writable")
 
 
@@ -493,11 +519,12 @@ class Propagator:
         PropagationResult
         """
         P = np.asarray(P, dtype=float)
-        if P.ndim != 2 or P.shape[0] != P.shape[1]:
-            raise ValueError(f"P must be square, got shape {P.shape}")
+        shape = P.shape
+        if len(shape) != 2 or shape[0] != shape[1]:
+            raise ValueError(f"P must be square, got shape {shape}")
         if out is not None:
-            _check_out(out, P.shape)
-        K = n_clones(P.shape[0])
+            _check_out(out, shape)
+        K = n_clones(shape[0])
         if self._fast is None:
             self._fast_params()
         if self._call:
@@ -539,22 +566,11 @@ class Propagator:
                 P_diag=hist["P_diag"],
                 P=hist.get("P"),
             )
-        return PropagationResult(
-            state=new_state,
-            P=P_out,
-            Phi=Phi_acc,
-            Qd=Qd_acc,
-            n_samples_used=n_used,
-            n_steps=tau.shape[0] - 1,
-            n_duplicates=n_dup,
-            n_gaps=n_gaps,
-            max_dt=max_dt,
-            health=health,
-            history=history,
-        )
+        return _result(new_state, P_out, Phi_acc, n_used, tau.shape[0] - 1, n_dup, n_gaps, max_dt, health, history,
+                       Qd_acc)
 
     def _call_inputs(self, state, t, omega_m, accel_m, t_end, extrapolation_limit):
-        """Arrays for :mod:`eskf._fast_call`: ``(t, w, a, x, fpar, t0)`` (C-contiguous, writable)."""
+        """Arrays for :mod:`eskf._fast_call`: ``(t, w, a, fpar, t0)`` (C-contiguous, writable)."""
         t = np.asarray(t, dtype=float)
         t = _c(t if t.ndim == 1 else t.reshape(-1))
         w = _c(np.asarray(omega_m, dtype=float))
@@ -570,8 +586,7 @@ class Propagator:
         fpar[1] = (float(t[-1]) if n else t0) if t_end is None else float(t_end)
         if extrapolation_limit is not None:
             fpar[2] = float(extrapolation_limit)
-        x = np.concatenate((state.q, state.bg, state.v, state.ba, state.p), dtype=float)
-        return t, w, a, x, fpar, t0
+        return t, w, a, fpar, t0
 
     def _call_failed(self, out, t, w, a, t0, t_end, extrapolation_limit):
         """Raise the error of a failed compiled call (the reference functions word it)."""
@@ -585,7 +600,7 @@ class Propagator:
 
     def _propagate_call(self, state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit, P_out):
         """:meth:`propagate` in one compiled call (:func:`eskf._fast_call.propagate_call`)."""
-        t, w, a, x, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
+        t, w, a, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
         mod = self._call_mod
         out = np.zeros(mod.N_OUT)
         if return_history:
@@ -602,7 +617,9 @@ class Propagator:
         P = _c(P)
         if P_out is None:
             P_out = np.empty_like(P)
-        mod.propagate_call(t, w, a, x, P, fpar, ipar, out, P_out, same, *hist)
+        # the state's arrays are read-only float64 vectors (NominalState): one compiled signature
+        mod.propagate_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, P, fpar, ipar, out, P_out,
+                           same, *hist)
         status, _, n_dup, n_used, n_gaps, _, chol_ok, M, max_dt, asym = out[:10].tolist()
         if status:
             self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
@@ -628,10 +645,10 @@ class Propagator:
                 ba=np.broadcast_to(state.ba, (M, 3)).copy(), p=hp, P_diag=hPd,
                 P=hP if rec == 2 else None,
             )
-        return _result(  # the fields in order (see PropagationResult)
-            new_state, P_out, out[mod.O_PHI:mod.O_QD].reshape(IMU_DIM, IMU_DIM),
-            out[mod.O_QD:mod.N_OUT].reshape(IMU_DIM, IMU_DIM), int(n_used), int(M) - 1, int(n_dup),
-            int(n_gaps), max_dt, health, history,
+        m15 = out[mod.O_PHI:].reshape(3, IMU_DIM, IMU_DIM)  # Φ_acc, P_II(t0), P_II(t_end)
+        return _result(
+            new_state, P_out, m15[0], int(n_used), int(M) - 1, int(n_dup), int(n_gaps), max_dt, health, history,
+            (m15[1], m15[2]),
         )
 
     def _fast_params(self):
@@ -776,9 +793,9 @@ class Propagator:
         if self._fast is None:
             self._fast_params()
         if self._call_mod is not None:
-            t, w, a, x, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_target, extrapolation_limit)
+            t, w, a, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_target, extrapolation_limit)
             out = np.zeros(self._call_mod.N_OUT)
-            self._call_mod.predict_call(t, w, a, x, fpar, self._ipar, out)
+            self._call_mod.predict_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, fpar, self._ipar, out)
             if out[0]:
                 self._call_failed(out, t, w, a, t0, t_target, extrapolation_limit)
             if out[4]:
