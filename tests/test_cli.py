@@ -353,3 +353,46 @@ def test_at_file_kinds(sim_dir, tmp_path, capsys):
         capsys,
     )
     assert code == 2 and "t.txt:3: column 1:" in err and not (tmp_path / "o.txt").exists()
+
+
+def test_console_main_runs_main_with_the_collector_off(monkeypatch):
+    """The ``eskf`` entry point: main() with the cyclic GC off, everything frozen at the end."""
+    import gc
+
+    import eskf.cli as cli
+
+    seen = {}
+
+    def fake_main(argv=None):
+        seen["gc_enabled"] = gc.isenabled()
+        return 7
+
+    monkeypatch.setattr(cli, "main", fake_main)
+    was = gc.isenabled()
+    try:
+        assert cli.console_main() == 7
+        assert seen["gc_enabled"] is False
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+        if was:
+            gc.enable()
+
+
+def test_numba_import_without_blas_probe_keeps_scipy_linalg_importable():
+    """The CLI imports numba without its scipy.linalg probe; scipy.linalg still imports afterwards."""
+    code = (
+        "import sys\n"
+        "from eskf.cli import _import_numba_without_blas_probe as f\n"
+        "f()\n"
+        "assert 'numba' in sys.modules and 'scipy.linalg' not in sys.modules, sorted(sys.modules)\n"
+        "import numba.np.arraymath as am\n"
+        "assert am._HAVE_BLAS is False\n"
+        "import scipy.linalg\n"
+        "import numpy as np\n"
+        "assert np.allclose(scipy.linalg.cho_factor(np.eye(2))[0], np.eye(2))\n"
+        "print('ok')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "ok"

@@ -339,6 +339,30 @@ def _initial_state(args, cfg, stream, t0_ns, time_unit):
 _BLOCK = 8192  # IMU samples per parsed chunk and per propagation call of ``propagate``
 
 
+def _import_numba_without_blas_probe() -> None:
+    """Import numba for this process without its import-time BLAS probe.
+
+    ``numba.np.arraymath`` checks at import whether ``scipy.linalg.cython_blas`` imports, which
+    imports ``scipy.linalg`` (~0.15-0.2 s here, about a tenth of an hour-long ``eskf propagate``);
+    eskf's compiled code calls no BLAS, and nothing else in this process needs scipy.linalg at that
+    point. The probe is made to fail (``scipy.linalg`` maps to None for the duration of the import,
+    then is removed again, so later imports of scipy.linalg work normally); numba then compiles
+    ``np.correlate``/``np.convolve`` without BLAS, its only use of the probe. Only the CLI does this:
+    the library never touches ``sys.modules``. No-op when numba or scipy.linalg is already imported
+    or numba is missing.
+    """
+    if "numba" in sys.modules or "scipy.linalg" in sys.modules:
+        return
+    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  (import of it raises ImportError)
+    try:
+        import numba.np.arraymath  # noqa: F401
+    except ImportError:
+        pass  # numba missing: the readers and the propagator fall back to numpy
+    finally:
+        if sys.modules.get("scipy.linalg", 0) is None:
+            del sys.modules["scipy.linalg"]
+
+
 def cmd_propagate(args) -> int:
     from contextlib import closing
 
@@ -353,6 +377,7 @@ def cmd_propagate(args) -> int:
     from eskf.io.validate import StreamCounters, validate_chunks
     from eskf.io.writers import CovarianceWriter, TrajectoryWriter
 
+    _import_numba_without_blas_probe()
     if args.init and args.init_static is not None:
         raise _UsageError("--init and --init-static are mutually exclusive")
     if args.every < 1:
@@ -784,6 +809,25 @@ def _setup_logging(debug: bool, quiet: bool) -> logging.Handler:
     logger.setLevel(logging.DEBUG if debug else (logging.ERROR if quiet else logging.WARNING))
     logger.propagate = False
     return handler
+
+
+def console_main() -> int:
+    """Entry point of the ``eskf`` command: :func:`main` with the cyclic garbage collector off.
+
+    Start-up (numpy, numba and its registries) allocates about a million objects; the collections
+    they trigger while the command runs and the interpreter's full collection at exit cost
+    ~0.2-0.35 s of CPU, a sixth of an hour-long ``eskf propagate`` (~1.7 s). The command creates no
+    reference cycles worth collecting (its arrays and batches are freed by reference counting), so
+    the collector stays off while it runs and everything is frozen (``gc.freeze``) before the
+    process exits. In-process callers of :func:`main` (tests, notebooks) keep their collector.
+    """
+    import gc
+
+    gc.disable()
+    try:
+        return main()
+    finally:
+        gc.freeze()
 
 
 def main(argv=None) -> int:
