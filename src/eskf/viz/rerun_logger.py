@@ -58,12 +58,19 @@ and last kept), live a spacing in IMU time that doubles as the stream grows.
 
 Cost
 ----
-Full-rate series (the plots) are built with whole-column numpy operations and sent in blocks
-of ``_CHUNK_ROWS`` (16 384) rows, one rerun chunk each; the blocks of one set of stamps share
-their time column. rerun encodes chunks of that size about 3x faster than one chunk per
-entity. For an hour at 200 Hz (720 000 samples, ``P_diag``, no truth: ≈ 223 MiB) most of the
-time is rerun's own encoding of the file (arrow IPC, LZ4, write) in its writer thread; the
-Python side runs alongside it (``scripts/bench_rerun.py``).
+The plots are built with whole-column numpy operations into one buffer per entity and sent in
+blocks of ``_CHUNK_ROWS`` (16 384) rows, one rerun chunk each; the blocks of one set of stamps
+share their time column. rerun encodes chunks of that size fastest (8 k or 32 k rows: 5-15 %
+slower, one chunk per entity about 3x). Everything handed to rerun lives in arrow memory, not
+numpy memory (:func:`_arrow_empty`), so rerun's writer thread never waits for the GIL to free
+a chunk. An hour at 200 Hz (720 000 samples, ``P_diag``, no truth; ``scripts/bench_rerun.py``,
+2-core machine): ≈ 200 MiB, ≈ 0.36 s median, about 0.8x the propagation (0.42-0.45 s); with
+a ground truth ≈ 259 MiB, ≈ 0.6 s. The floor is rerun's file writer (arrow IPC, LZ4 -- always
+on in rerun 0.41's ``FileSink`` -- and the write): ≈ 0.34 s of CPU for this content even when
+fed prebuilt chunks, about 50 ns per row and entity plus ~1 ns per byte, i.e. set by the four
+complete float64 series (4 × 720 000 rows, 33 scalars a sample). The Python side (≈ 0.15-0.2 s
+of CPU) runs alongside it on the second core. Every pose at full rate would add 0.6 M rows
+(≈ +15 %).
 
 Error-state order (``conventions.md`` §5): ``[δθ (0:3), b_g (3:6), v (6:9), b_a (9:12),
 p (12:15)]``; larger covariances (with clones after the IMU block) are cut to ``P[:15, :15]``.
@@ -1027,7 +1034,9 @@ class RerunLogger:
         Notes
         -----
         At most ``max_geometry_points`` evenly spaced samples (first and last included) feed
-        the line strip and the covariance ellipsoids.
+        the line strip and the covariance ellipsoids; the poses follow ``pose_rate_hz`` /
+        ``full_rate_poses`` (the newest sample's pose is sent on :meth:`flush` / :meth:`close`
+        if the rule skipped it).
         """
         self._check_open()
         t = _as_t_ns(t_ns)
@@ -1044,7 +1053,7 @@ class RerunLogger:
         self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx, self._poses["est"].indices(t))
 
     def log_truth_states(self, t_ns, q_IG, p_G) -> None:
-        """Log a block of N ground-truth poses (pose full rate, path decimated).
+        """Log a block of N ground-truth poses (poses as ``pose_rate_hz``, path decimated).
 
         Parameters
         ----------
@@ -1390,10 +1399,11 @@ def log_trajectory(
     """Log a whole estimated trajectory (and optionally its ground truth) in batches.
 
     Every series uses ``send_columns`` (in blocks of rows, see the module notes), so an hour at
-    200 Hz (720 000 samples) takes about half a second, most of it rerun's encoding of the
-    file. Time series are complete; the 3D path and the covariance ellipsoids are decimated to
-    ``max_geometry_points`` evenly spaced samples; the pose transform is logged at full rate.
-    A layout (:func:`make_blueprint`) is sent with the recording.
+    200 Hz (720 000 samples) takes about 0.36 s, most of it rerun's encoding of the file. Time
+    series are complete; the 3D path and the covariance ellipsoids are decimated to
+    ``max_geometry_points`` evenly spaced samples; the pose transform is logged at every sample
+    for the first ``full_rate_poses`` samples, then at ``pose_rate_hz`` of IMU time, and at the
+    last sample. A layout (:func:`make_blueprint`) is sent with the recording.
 
     Parameters
     ----------
