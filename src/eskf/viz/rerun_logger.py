@@ -987,7 +987,8 @@ class RerunLogger:
     def close(self) -> None:
         """Flush everything and, if this logger created the stream, disconnect it.
 
-        Disconnecting writes the ``.rrd`` footer. Calling ``close`` twice is harmless.
+        Disconnecting writes the ``.rrd`` footer; arrow memory freed by rerun is returned to the
+        OS. Calling ``close`` twice is harmless.
         """
         if self._closed:
             return
@@ -997,6 +998,11 @@ class RerunLogger:
         if self._owns:
             self.rec.disconnect()
         self._closed = True
+        # the chunks are written and freed: give the arrow memory (_arrow_empty) back to the
+        # OS now (pyarrow's pool keeps freed pages; ~1 ms)
+        import pyarrow as pa
+
+        pa.default_memory_pool().release_unused()
 
     # ---------------------------------------------------------------- batched API
     def log_states(
