@@ -393,6 +393,25 @@ def test_inputs_can_change_after_log_states(tmp_path):
     check_band(rec[rl.PLOT_GYRO_BIAS], d["bg"], diag[:, 3:6])
 
 
+def test_pending_last_pose_is_a_copy(tmp_path):
+    # with decimated poses the newest sample's pose is sent on close(): from a private copy
+    d = make_run(n=30, seed=10, full=False)
+    t, q, p = d["t_ns"].copy(), d["q"].copy(), d["p"].copy()
+    path = tmp_path / "pending.rrd"
+    log = rl.RerunLogger(path=path, full_rate_poses=0, pose_rate_hz=30.0)
+    log.log_states(t, q, p, d["v"], d["bg"], d["ba"])
+    idx = expected_pose_indices(d["t_ns"], 30.0, 0)
+    assert 29 in idx and 28 not in idx  # the last pose is the pending one
+    t[...] = 0
+    q[...] = 0.5
+    p[...] = 0.0
+    log.close()
+    pose = read_rrd(path)[rl.EST_POSE]
+    np.testing.assert_array_equal(pose["t"], d["t_ns"][idx])
+    np.testing.assert_allclose(stacked(pose, "Transform3D:translation"), d["p"][idx], **F32)
+    np.testing.assert_allclose(stacked(pose, "Transform3D:quaternion"), d["q"][idx], **F32)
+
+
 def test_log_trajectory_truth_errors(tmp_path):
     # truth at 400 Hz, half a sample off the estimate grid; linear motion and constant rate,
     # so that linear interpolation and slerp are exact
