@@ -3,11 +3,17 @@
 Generates (or reuses) 1 min and 1 h 200 Hz EuRoC recordings with ``eskf simulate``, then measures
 
 (a) bare propagation: ``Propagator.propagate(state, P0, t, w, a, return_history="diag")`` on
-    in-memory arrays with the configuration's defaults (median of 3, after a warm-up call);
+    in-memory arrays with the configuration's defaults (after a warm-up call);
 (b) the CLI ``eskf propagate IMU --config C --init INIT --out x.tum --covariance x.npz
-    --covariance-kind diag --quiet``: wall time (median of 3) and peak RSS of the subprocess.
+    --covariance-kind diag --quiet``: wall time and peak RSS of the process (its own rusage).
 
-Usage: ``python scripts/bench_cli.py [--dir DIR] [--config configs/sim_figure8.yaml]``.
+(a) and (b) alternate ``--repeat`` times (default 7); the table gives the medians, their ratio and
+the *paired* ratio (median over repeats of CLI / bare of the same repeat: steadier on a machine
+whose speed drifts). eskf's bytecode is compiled first (``compileall``, what pip does for a
+regular install) when the environment disables writing it (``PYTHONDONTWRITEBYTECODE``, set on the
+development machine): otherwise every CLI start would compile eskf's modules from source.
+
+Usage: ``python scripts/bench_cli.py [--dir DIR] [--config configs/sim_figure8.yaml] [--repeat N]``.
 Prints a markdown table.
 """
 
@@ -15,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -39,7 +44,8 @@ def ensure(dirp: Path, name: str, seconds: int, config: str) -> Path:
     return out
 
 
-def bare(config: str, rec: Path) -> float:
+def bare_setup(config: str, rec: Path):
+    """``run()`` → seconds of one bare propagation of the recording (arrays in memory, warmed up)."""
     import numpy as np
 
     from eskf.config import load_config
@@ -58,32 +64,38 @@ def bare(config: str, rec: Path) -> float:
                       ba=ini.ba if ini.ba is not None else np.array(ic.accel_bias, float), p=ini.p_G, t=0.0)
     P0 = cfg.initial_covariance()
     prop.propagate(st, P0, t[:1000], ch.omega[:1000], ch.accel[:1000], return_history="diag")  # warm-up/compile
-    times = []
-    for _ in range(3):
+
+    def run() -> float:
         w0 = time.perf_counter()
         prop.propagate(st, P0, t, ch.omega, ch.accel, return_history="diag")
-        times.append(time.perf_counter() - w0)
-    return statistics.median(times)
+        return time.perf_counter() - w0
+
+    return run
 
 
-def cli(config: str, rec: Path, out: Path) -> tuple[float, float]:
-    cmd = [str(EXE), "propagate", str(rec / "imu0.csv"), "--config", config, "--init", str(rec / "init.csv"),
-           "--out", str(out / "x.tum"), "--covariance", str(out / "x.npz"), "--covariance-kind", "diag", "--quiet"]
-    subprocess.run(cmd, check=True)  # warm (numba cache, page cache)
-    walls, rss = [], []
-    for _ in range(3):
-        w0 = time.perf_counter()
-        # a fresh grandchild per run so that ru_maxrss is that run's peak
-        r = subprocess.run([sys.executable, "-c", _RSS_CHILD, *cmd], check=True, capture_output=True, text=True)
-        walls.append(time.perf_counter() - w0)
-        rss.append(int(r.stdout.split()[-1]))
-    return statistics.median(walls), max(rss) / 1024.0
+def cli_cmd(config: str, rec: Path, out: Path) -> list[str]:
+    return [str(EXE), "propagate", str(rec / "imu0.csv"), "--config", config, "--init", str(rec / "init.csv"),
+            "--out", str(out / "x.tum"), "--covariance", str(out / "x.npz"), "--covariance-kind", "diag", "--quiet"]
 
 
-_RSS_CHILD = """
-import resource, subprocess, sys
+def cli_run(cmd: list[str]) -> tuple[float, float]:
+    """(wall [s], peak RSS [MB]) of one CLI process.
+
+    Started from a small helper interpreter that times it and reads its rusage: a child forked
+    straight from this (large) process would count this process's pages in its peak RSS (the
+    kernel records the old address space's peak at exec).
+    """
+    r = subprocess.run([sys.executable, "-c", _CHILD, *cmd], check=True, capture_output=True, text=True)
+    wall, rss_kb = r.stdout.split()[-2:]
+    return float(wall), int(rss_kb) / 1024.0
+
+
+_CHILD = """
+import resource, subprocess, sys, time
+w0 = time.perf_counter()
 subprocess.run(sys.argv[1:], check=True)
-print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+w = time.perf_counter() - w0
+print(w, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
 """
 
 
@@ -91,21 +103,38 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", default=os.environ.get("ESKF_BENCH_DIR", "/tmp/eskf_bench_cli"))
     ap.add_argument("--config", default=str(ROOT / "configs" / "sim_figure8.yaml"))
+    ap.add_argument("--repeat", type=int, default=7, help="interleaved repeats (default 7)")
     a = ap.parse_args()
     d = Path(a.dir)
     d.mkdir(parents=True, exist_ok=True)
+    if sys.flags.dont_write_bytecode:
+        import compileall
+
+        import eskf
+
+        compileall.compile_dir(Path(eskf.__file__).parent, quiet=1)
+        print("eskf bytecode compiled (PYTHONDONTWRITEBYTECODE is set here; a regular install has it)")
     rows = []
     for name, secs in (("1 min", 60), ("1 h", 3600)):
         rec = ensure(d, f"sim_{secs}s", secs, a.config)
         n = sum(1 for _ in open(rec / "imu0.csv", "rb")) - 1
-        b = bare(a.config, rec)
-        w, r = cli(a.config, rec, d)
-        rows.append((name, n, (rec / "imu0.csv").stat().st_size / 1e6, b, w, r))
-    print("| recording | IMU rows | file MB | bare propagate [s] | CLI wall [s] | CLI / bare | CLI peak RSS [MB] |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    for name, n, mb, b, w, r in rows:
-        print(f"| {name} | {n} | {mb:.1f} | {b:.3f} | {w:.2f} | {w / b:.2f} | {r:.0f} |")
-    _ = resource  # (ru_maxrss is read in the child helper)
+        run_bare = bare_setup(a.config, rec)
+        cmd = cli_cmd(a.config, rec, d)
+        cli_run(cmd)  # warm (numba cache, page cache)
+        B, W, R = [], [], []
+        for _ in range(a.repeat):  # interleaved: a load change hits both alike
+            B.append(run_bare())
+            w, r = cli_run(cmd)
+            W.append(w)
+            R.append(r)
+        paired = statistics.median(w / b for w, b in zip(W, B, strict=True))
+        rows.append((name, n, (rec / "imu0.csv").stat().st_size / 1e6, statistics.median(B), statistics.median(W),
+                     paired, max(R)))
+    print(f"medians of {a.repeat} interleaved repeats; paired = median over repeats of CLI / bare of the same repeat")
+    print("| recording | IMU rows | file MB | bare propagate [s] | CLI wall [s] | CLI / bare | paired | CLI peak RSS [MB] |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, n, mb, b, w, pr, r in rows:
+        print(f"| {name} | {n} | {mb:.1f} | {b:.3f} | {w:.2f} | {w / b:.2f} | {pr:.2f} | {r:.0f} |")
     return 0
 
 

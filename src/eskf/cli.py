@@ -482,6 +482,7 @@ def cmd_propagate(args) -> int:
             # order, errors (file and line) and bounded memory are kept (eskf.io._background)
             # (BLAS: the propagator limits it to one thread around the numpy reference loop; the
             # compiled paths use none)
+            _collector_after_startup()
             with (
                 closing(prefetch(chunks, depth=2)) as chunks_ahead,
                 BackgroundCalls(write_batch, depth=4) as writes,
@@ -814,12 +815,12 @@ def _setup_logging(debug: bool, quiet: bool) -> logging.Handler:
 def console_main() -> int:
     """Entry point of the ``eskf`` command: :func:`main` with the cyclic garbage collector off.
 
-    Start-up (numpy, numba and its registries) allocates about a million objects; the collections
-    they trigger while the command runs and the interpreter's full collection at exit cost
-    ~0.2-0.35 s of CPU, a sixth of an hour-long ``eskf propagate`` (~1.7 s). The command creates no
-    reference cycles worth collecting (its arrays and batches are freed by reference counting), so
-    the collector stays off while it runs and everything is frozen (``gc.freeze``) before the
-    process exits. In-process callers of :func:`main` (tests, notebooks) keep their collector.
+    Start-up (numpy, numba and its registries) allocates about a million long-lived objects; the
+    collections they trigger and the interpreter's full collection at exit cost ~0.2-0.35 s of CPU,
+    a sixth of an hour-long ``eskf propagate`` (~1.6 s). So the collector is off during start-up;
+    :func:`_collector_after_startup` then freezes the start-up objects (``gc.freeze``: later
+    collections skip them) and turns it back on for the run, and everything is frozen again before
+    the process exits. In-process callers of :func:`main` (tests, notebooks) keep their collector.
     """
     import gc
 
@@ -828,6 +829,20 @@ def console_main() -> int:
         return main()
     finally:
         gc.freeze()
+
+
+def _collector_after_startup() -> None:
+    """Under :func:`console_main` (collector off): freeze the start-up objects, collector back on.
+
+    Called once a command has loaded what it needs, before its main loop: a long run must not
+    depend on creating no reference cycles (an hour measured the same peak RSS either way), and
+    with the start-up objects frozen its collections cost next to nothing.
+    """
+    import gc
+
+    if not gc.isenabled():
+        gc.freeze()
+        gc.enable()
 
 
 def main(argv=None) -> int:
