@@ -18,12 +18,12 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 def test_cli_recording_matches_tum_and_covariance(tmp_path):
     sim = tmp_path / "sim"
-    assert main(["simulate", "--config", str(CONFIGS / "sim_figure8.yaml"), "--duration", "1",
+    assert main(["simulate", "--config", str(CONFIGS / "sim_figure8.yaml"), "--duration", "4",
                  "--seed", "5", "--out", str(sim), "--quiet"]) == 0
     tum, cov, rrd = tmp_path / "t.tum", tmp_path / "cov.npz", tmp_path / "run.rrd"
-    assert main(["propagate", str(sim / "imu0.csv"), "--config", str(CONFIGS / "sim_figure8.yaml"),
-                 "--init", str(sim / "groundtruth.csv"), "--to", "+0.5", "--out", str(tum),
-                 "--covariance", str(cov), "--rrd", str(rrd), "--quiet"]) == 0
+    args = ["propagate", str(sim / "imu0.csv"), "--config", str(CONFIGS / "sim_figure8.yaml"),
+            "--init", str(sim / "groundtruth.csv"), "--to", "+3", "--quiet"]
+    assert main([*args, "--out", str(tum), "--covariance", str(cov), "--rrd", str(rrd)]) == 0
     rows = np.loadtxt(tum)
     npz = np.load(cov)
     rec = read_rrd(rrd)
@@ -47,3 +47,15 @@ def test_cli_recording_matches_tum_and_covariance(tmp_path):
         np.testing.assert_allclose(np.sort(h), np.sort(want), rtol=1e-5)  # float32 storage
         R = Rotation.from_quat(qe.astype(float)).as_matrix()  # ellipsoid axes in the world frame
         np.testing.assert_allclose(R @ np.diag((h.astype(float) / 3.0) ** 2) @ R.T, P_pp, rtol=0, atol=1e-4 * np.abs(P_pp).max())
+    # the recording is written block by block: 3D geometry at 5 Hz of IMU time (one per 0.2 s bucket)
+    assert np.array_equal(np.unique(ell["t"] // 200_000_000), ell["t"] // 200_000_000)
+    # with only the diagonal in the NPZ the CLI asks the propagation for the position blocks:
+    # the same ellipsoids (rotation included)
+    tum2, cov2, rrd2 = tmp_path / "t2.tum", tmp_path / "cov2.npz", tmp_path / "run2.rrd"
+    assert main([*args, "--out", str(tum2), "--covariance", str(cov2), "--covariance-kind", "diag",
+                 "--rrd", str(rrd2)]) == 0
+    ell2 = read_rrd(rrd2)["world/estimate/position_cov"]
+    np.testing.assert_array_equal(ell2["t"], ell["t"])
+    np.testing.assert_array_equal(stacked(ell2, "Ellipsoids3D:half_sizes"), half)
+    np.testing.assert_array_equal(stacked(ell2, "Ellipsoids3D:quaternions"), quat)
+    np.testing.assert_array_equal(np.loadtxt(tum2), rows)

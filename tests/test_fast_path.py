@@ -212,6 +212,26 @@ def test_local_full_history_and_non_isotropic_qc():
     _compare(frame, traj, 1.0, Qc=Qc)
 
 
+@pytest.mark.parametrize("case", ["one_call", "generic", "reference"])
+def test_position_block_history(case):
+    """``return_history="pp"`` gives the position blocks of the full history (and no full blocks)."""
+    frame, traj = LocalFrame(), FigureEightTrajectory()
+    rec = simulate_imu(traj, frame, 200.0, 0.5)
+    s0 = traj.state_at(0.0)
+    phi = "taylor6" if case == "generic" else "expm"  # a truncated Φ: the generic kernel, not the one call
+    prop = Propagator(frame, NOISE, phi=phi, backend="reference" if case == "reference" else "numba")
+    fast = prop._fast_params()
+    assert (fast is False) == (case == "reference") and prop._call == (case == "one_call")
+    full, pp = (prop.propagate(s0, _P0(), rec.t, rec.omega_m, rec.accel_m, return_history=m).history
+                for m in ("full", "pp"))
+    assert pp.P is None and pp.P_pp.shape == (full.t.shape[0], 3, 3)
+    assert np.array_equal(pp.P_pp, full.P[:, 12:15, 12:15]) and np.array_equal(full.P_pp, pp.P_pp)
+    assert np.array_equal(pp.P_diag, full.P_diag) and np.array_equal(pp.p, full.p)
+    assert prop.propagate(s0, _P0(), rec.t, rec.omega_m, rec.accel_m, return_history="diag").history.P_pp is None
+    with pytest.raises(ValueError, match="return_history"):
+        prop.propagate(s0, _P0(), rec.t, rec.omega_m, rec.accel_m, return_history="position")
+
+
 def test_clones_and_duplicates():
     frame, traj = LocalFrame(), FigureEightTrajectory()
     s0 = traj.state_at(0.0)

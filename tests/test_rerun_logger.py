@@ -647,3 +647,35 @@ def test_input_validation(tmp_path):
         rl.RerunLogger()
     with pytest.raises(ValueError, match="missing"):
         rl.log_trajectory(tmp_path / "x.rrd", d["t_ns"], *args, truth={"t_ns": d["t_ns"]})
+
+
+def test_geometry_rate_for_block_by_block_logging(tmp_path):
+    """``geometry_rate_hz``: a trajectory logged in blocks (as ``eskf propagate --rrd``) gets its
+    path points and ellipsoids at the first sample of each 1/rate interval, across the blocks,
+    with rotated ellipsoids from ``P_pp``; the series stay complete and equal to one whole call."""
+    n = 900
+    d = make_run(n=n, seed=3, full=True)
+    diag = np.einsum("kii->ki", d["P"])
+    pp = d["P"][:, 12:15, 12:15]
+    path = tmp_path / "blocks.rrd"
+    with rl.RerunLogger(path=path, geometry_rate_hz=4.0) as log:
+        for lo, hi in ((0, 250), (250, 251), (251, 900)):  # uneven blocks, one of a single sample
+            s = slice(lo, hi)
+            log.log_states(d["t_ns"][s], d["q"][s], d["p"][s], d["v"][s], d["bg"][s], d["ba"][s],
+                           P_diag=diag[s], P_pp=pp[s])  # fmt: skip
+    rec = read_rrd(path)
+    bucket = d["t_ns"] // 250_000_000
+    want = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])
+    ell = rec[rl.EST_COV]
+    np.testing.assert_array_equal(ell["t"], d["t_ns"][want])
+    assert_ellipsoids_reproduce(stacked(ell, "Ellipsoids3D:half_sizes").astype(float),
+                                stacked(ell, "Ellipsoids3D:quaternions").astype(float), pp[want])  # fmt: skip
+    chunks = sorted(e for e in rec if e.startswith(rl.EST_PATH + "/"))
+    pts = np.concatenate([rec[c]["cols"]["LineStrips3D:strips"][-1][0] for c in chunks])
+    _, first = np.unique(pts, axis=0, return_index=True)  # chunk strips share their joint point
+    np.testing.assert_allclose(pts[np.sort(first)], d["p"][want], **F32)
+    for entity in (rl.PLOT_VELOCITY, rl.PLOT_GYRO_BIAS, rl.PLOT_ACCEL_BIAS, rl.PLOT_ATTITUDE_SIGMA):
+        np.testing.assert_array_equal(rec[entity]["t"], d["t_ns"])
+    check_band(rec[rl.PLOT_VELOCITY], d["v"], diag[:, 6:9])
+    with pytest.raises(ValueError, match="geometry_rate_hz"):
+        rl.RerunLogger(path=tmp_path / "x.rrd", geometry_rate_hz=0.0)

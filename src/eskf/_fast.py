@@ -1243,6 +1243,10 @@ def _run_local(
             hPd[0, i] = P[i, i]
         if record == 2:
             hP[0] = P
+        elif record == 3:  # the position block only (hP (M, 3, 3))
+            for i in range(3):
+                for j in range(3):
+                    hP[0, i, j] = P[12 + i, 12 + j]
     t_acc = 0.0
     have_f1 = False
     for k in range(M - 1):
@@ -1288,6 +1292,10 @@ def _run_local(
                 for i in range(15):
                     for j in range(15):
                         hP[k + 1, i, j] = 0.5 * (Pw[i, j] + Pw[j, i])
+            elif record == 3:
+                for i in range(3):
+                    for j in range(3):
+                        hP[k + 1, i, j] = 0.5 * (Pw[12 + i, 12 + j] + Pw[12 + j, 12 + i])
     for i in range(15):
         for j in range(15):
             P[i, j] = 0.5 * (Pw[i, j] + Pw[j, i])

@@ -166,9 +166,9 @@ def propagate_call(t, w, a, q0, bg0, v0, ba0, p0, P, fpar, ipar, out, P_out, sam
     """The compiled part of one local-frame propagation, the new covariance into ``P_out`` (n×n).
 
     ``same``: ``P_out`` is ``P`` (in place). Fills ``out`` (see ``N_OUT``); returns whether the status
-    is OK. ``record`` (``ipar[3]``) 1 or 2: the nodes, states, diag(P) and (2) the IMU blocks go
-    into the first M rows of ``htau (≥M,)``, ``hq (≥M, 4)``, ``hv``, ``hp (≥M, 3)``, ``hPd (≥M, 15)``,
-    ``hP (≥M, 15, 15)``. On a non-OK status ``P_out`` is untouched.
+    is OK. ``record`` (``ipar[3]``) 1, 2 or 3: the nodes, states, diag(P) and (2) the IMU blocks or
+    (3) their position blocks go into the first M rows of ``htau (≥M,)``, ``hq (≥M, 4)``, ``hv``,
+    ``hp (≥M, 3)``, ``hPd (≥M, 15)``, ``hP (≥M, 15, 15)`` or ``(≥M, 3, 3)``. On a non-OK status ``P_out`` is untouched.
     """
     model = ipar[0]
     method = ipar[1]

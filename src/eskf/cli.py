@@ -383,10 +383,12 @@ def cmd_propagate(args) -> int:
     if args.every < 1:
         raise _UsageError("--every: expected a positive integer")
     if args.spawn is False and args.rrd is None:
-        log_traj = None
+        rerun_mod = None
     else:
+        import importlib
+
         try:
-            from eskf.viz.rerun_logger import log_trajectory as log_traj
+            rerun_mod = importlib.import_module("eskf.viz.rerun_logger")
         except ImportError as exc:
             raise InputError(f"--rrd/--spawn need eskf.viz.rerun_logger and rerun-sdk ({exc})") from None
 
@@ -435,7 +437,7 @@ def cmd_propagate(args) -> int:
 
         truth = read_pose_or_state(args.truth)
         truth_is_init = False
-    elif truth_is_init and log_traj is not None:
+    elif truth_is_init and rerun_mod is not None:
         from eskf.io.initial_state import read_pose_or_state
 
         truth = read_pose_or_state(args.init)  # the whole file, for the recording
@@ -445,28 +447,43 @@ def cmd_propagate(args) -> int:
 
     quiet = args.quiet
 
-    keep = log_traj is not None
-    kept: list = []
-    kept_pp: list = []  # position covariance blocks, for correctly rotated 3σ ellipsoids in rerun
     bar = ProgressBar(enabled=not quiet)
     counters = StreamCounters()
     with AtomicOutputs() as outs:
         fh = outs.open(args.out, "w", encoding="utf-8", newline="\n")
         writer = TrajectoryWriter(fh, args.format, direct=True)  # utf-8, newline="\n"
         cov = CovarianceWriter(outs.path(args.covariance), kind=args.covariance_kind) if args.covariance else None
-        rrd_tmp = outs.path(args.rrd) if args.rrd else None
+        rr_log = None
         try:
+            tr = None
+            if rerun_mod is not None:
+                # the recording is written while propagating, block by block (bounded memory; rerun's
+                # writer threads run alongside the propagation)
+                tr = _truth_for_recording(truth)
+                rr_log = rerun_mod.RerunLogger(
+                    path=str(outs.path(args.rrd)) if args.rrd else None,
+                    spawn=args.spawn,
+                    blueprint=rerun_mod.make_blueprint(
+                        with_truth=tr is not None, with_velocity_error=tr is not None and "v_G" in tr
+                    ),
+                    geometry_rate_hz=_RRD_GEOMETRY_HZ,
+                )
+                if tr is not None:
+                    rr_log.log_truth_states(tr["t_ns"], tr["q_IG"], tr["p_G"])
 
             def write_batch(batch):
                 writer.write(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.bg, batch.ba, batch.P_diag)
                 if cov is not None:
                     cov.write(batch.t_ns, batch.P if args.covariance_kind == "full" else batch.P_diag)
+                if rr_log is not None:
+                    rr_log.log_states(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.bg, batch.ba,
+                                      P_diag=batch.P_diag, P_pp=batch.P_pp)
+                    if tr is not None:
+                        rr_log.log_errors(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.P_diag,
+                                          _truth_window(tr, int(batch.t_ns[0]), int(batch.t_ns[-1])))
 
             def on_output(batch):
                 writes.submit(batch)  # the batch's arrays are not reused by the pipeline
-                if keep:
-                    kept.append(batch)
-                    kept_pp.append(batch.P[:, 12:15, 12:15].copy())
 
             chunks = validate_chunks(
                 stream.chunks(_BLOCK),
@@ -477,6 +494,10 @@ def cmd_propagate(args) -> int:
                 time_unit=time_unit,
                 counters=counters,
             )
+            if args.covariance and args.covariance_kind == "full":
+                covariance = "full"
+            else:  # the position blocks for the recording's rotated 3σ ellipsoids
+                covariance = "pp" if rr_log is not None else "diag"
             # reading and parsing (ahead) and formatting and writing (behind) run in two worker
             # threads, overlapping with the propagation (compiled code on all three releases the GIL);
             # order, errors (file and line) and bounded memory are kept (eskf.io._background)
@@ -496,7 +517,7 @@ def cmd_propagate(args) -> int:
                     t1_ns,
                     every=args.every,
                     at_ns=at_ns,
-                    covariance="full" if keep or (args.covariance and args.covariance_kind == "full") else "diag",
+                    covariance=covariance,
                     on_output=on_output,
                     progress=lambda f: bar.update(f if f is not None else stream.progress),
                     block=_BLOCK,
@@ -507,32 +528,14 @@ def cmd_propagate(args) -> int:
                 cov.close()
             if writer.n_rows == 0:
                 raise InputError("no output rows (no --at time inside the propagated span)", file=args.at)
-            if keep:
-                from eskf.io.pipeline import OutputBatch
-
-                allb = OutputBatch(*[np.concatenate([getattr(b, f) for b in kept]) for f in ("t_ns", "q_IG", "p_G", "v_G", "bg", "ba", "P_diag")])
-                tr = None
-                if truth is not None:
-                    tr = {"t_ns": truth.t_ns, "q_IG": truth.q_IG, "p_G": truth.p_G}
-                    if truth.v_G is not None:
-                        tr["v_G"] = truth.v_G
-                log_traj(
-                    str(rrd_tmp) if rrd_tmp is not None else None,
-                    allb.t_ns,
-                    allb.q_IG,
-                    allb.p_G,
-                    allb.v_G,
-                    allb.bg,
-                    allb.ba,
-                    allb.P_diag,
-                    truth=tr,
-                    spawn=args.spawn,
-                    P_pp=np.concatenate(kept_pp),
-                )
+            if rr_log is not None:
+                rr_log.close()  # the .rrd is complete (footer written) before AtomicOutputs moves it
         except BaseException:
             bar.close()
             if cov is not None and not cov.closed:
                 cov.abort()
+            if rr_log is not None:
+                rr_log.close()  # stop rerun's writer; AtomicOutputs removes the partial file
             raise
 
     if not quiet:
@@ -576,6 +579,38 @@ def cmd_propagate(args) -> int:
         lines.append(f"eskf: wall time {summ.wall_s:.2f} s")
         print("\n".join(lines), file=sys.stderr)
     return 0
+
+
+_RRD_GEOMETRY_HZ = 5.0  # path points and 3σ ellipsoids of --rrd/--spawn per second of IMU time
+
+
+def _truth_for_recording(truth):
+    """The truth as the rerun logger's dict (``t_ns``, ``q_IG``, ``p_G``, ``v_G`` if known), or None.
+
+    Stamps made strictly increasing (sorted; the first of equal stamps kept) so that each block's
+    window can be cut by bisection (:func:`_truth_window`).
+    """
+    import numpy as np
+
+    if truth is None or truth.p_G is None or truth.q_IG is None:
+        return None
+    t = np.asarray(truth.t_ns, dtype=np.int64)
+    idx = np.argsort(t, kind="stable")
+    idx = idx[np.concatenate([[True], np.diff(t[idx]) > 0])]
+    tr = {"t_ns": t[idx], "q_IG": np.asarray(truth.q_IG)[idx], "p_G": np.asarray(truth.p_G)[idx]}
+    if truth.v_G is not None:
+        tr["v_G"] = np.asarray(truth.v_G)[idx]
+    return tr
+
+
+def _truth_window(tr, t0_ns: int, t1_ns: int):
+    """The truth samples an estimate block ``[t0_ns, t1_ns]`` interpolates between (one either side)."""
+    import numpy as np
+
+    tt = tr["t_ns"]
+    lo = max(int(np.searchsorted(tt, t0_ns, side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(tt, t1_ns, side="left")) + 1, tt.shape[0])
+    return {k: v[lo:hi] for k, v in tr.items()}
 
 
 def _final_error(truth, summ):

@@ -72,6 +72,9 @@ class PropagationHistory:
         Diagonal of the IMU covariance block.
     P : ndarray (M, 15, 15) or None
         Full IMU covariance block (only with ``return_history="full"``).
+    P_pp : ndarray (M, 3, 3) or None
+        Position block ``P[12:15, 12:15]`` [m²] (with ``return_history="full"`` or ``"pp"``: what a
+        3σ ellipsoid needs, without the cost of storing 15×15 per node).
     """
 
     t: np.ndarray
@@ -82,6 +85,7 @@ class PropagationHistory:
     p: np.ndarray
     P_diag: np.ndarray
     P: np.ndarray | None = None
+    P_pp: np.ndarray | None = None
 
     def state(self, i: int) -> NominalState:
         """The nominal state at node ``i``."""
@@ -256,6 +260,25 @@ def prepare_samples(t, omega_m, accel_m) -> PreparedSamples:
         idx = np.flatnonzero(keep)
         return PreparedSamples(t[keep], w[keep], a[keep], n_dup, idx)
     return PreparedSamples(t, w, a, 0, np.arange(n))
+
+
+_REC_IDS = {"diag": 1, "full": 2, "pp": 3}  # history modes of the compiled kernels
+
+
+def _record_mode(return_history) -> str | None:
+    """``None``, ``"diag"``, ``"pp"`` or ``"full"`` from ``propagate``'s ``return_history``."""
+    if not return_history:
+        return None
+    if return_history is True or return_history == "diag":
+        return "diag"
+    if return_history in ("full", "pp"):
+        return return_history
+    raise ValueError(f"return_history must be a bool, 'diag', 'pp' or 'full', got {return_history!r}")
+
+
+def _pp_of(P_hist):
+    """The position blocks ``(M, 3, 3)`` of an ``(M, 15, 15)`` history (a copy), or None."""
+    return None if P_hist is None else np.ascontiguousarray(P_hist[:, 12:15, 12:15])
 
 
 def _check_out(out, shape) -> None:
@@ -503,8 +526,9 @@ class Propagator:
             Measured specific force [m/s²].
         t_end : float, optional
             Target time [s]; default the last sample's stamp.
-        return_history : bool or {"diag", "full"}
-            Also return per-node states and the IMU covariance diagonal (or full block).
+        return_history : bool or {"diag", "pp", "full"}
+            Also return per-node states and the IMU covariance diagonal (``True``/``"diag"``), and
+            its position block (``"pp"``) or the full block (``"full"``, with the position block).
         extrapolation_limit : float, optional
             Overrides the propagator's ``extrapolation_limit`` [s] for this call.
         out : numpy.ndarray, optional
@@ -532,7 +556,7 @@ class Propagator:
         tau, U0, Um, U1, n_used, n_dup, n_gaps, max_dt = self._prepare(
             state.t, t_end, t, omega_m, accel_m, extrapolation_limit
         )
-        record = None if not return_history else ("full" if return_history == "full" else "diag")
+        record = _record_mode(return_history)
 
         P_ii0 = P[:IMU_DIM, :IMU_DIM]
         q, v, p, P_ii, Phi_acc, hist = self._run(state, P_ii0, tau, U0, Um, U1, record)
@@ -564,7 +588,8 @@ class Propagator:
                 ba=np.broadcast_to(state.ba, (tau.shape[0], 3)).copy(),
                 p=hist["p"],
                 P_diag=hist["P_diag"],
-                P=hist.get("P"),
+                P=hist["P"] if record == "full" else None,
+                P_pp=_pp_of(hist.get("P")),
             )
         return _result(new_state, P_out, Phi_acc, n_used, tau.shape[0] - 1, n_dup, n_gaps, max_dt, health, history,
                        Qd_acc)
@@ -604,12 +629,12 @@ class Propagator:
         mod = self._call_mod
         out = np.zeros(mod.N_OUT)
         if return_history:
-            rec = 2 if return_history == "full" else 1
+            rec = _REC_IDS[_record_mode(return_history)]
             ipar = self._ipar.copy()
             ipar[3] = rec
             m = t.shape[0] + 2
             hist = (np.empty(m), np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, IMU_DIM)),
-                    np.empty((m, IMU_DIM, IMU_DIM)) if rec == 2 else _EMPTY3)
+                    np.empty((m, IMU_DIM, IMU_DIM)) if rec == 2 else np.empty((m, 3, 3)) if rec == 3 else _EMPTY3)
         else:
             ipar = self._ipar
             hist = (_EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
@@ -643,7 +668,7 @@ class Propagator:
             history = PropagationHistory(
                 t=htau, q=hq, bg=np.broadcast_to(state.bg, (M, 3)).copy(), v=hv,
                 ba=np.broadcast_to(state.ba, (M, 3)).copy(), p=hp, P_diag=hPd,
-                P=hP if rec == 2 else None,
+                P=hP if rec == 2 else None, P_pp=hP if rec == 3 else _pp_of(hP) if rec == 2 else None,
             )
         m15 = out[mod.O_PHI:].reshape(3, IMU_DIM, IMU_DIM)  # Φ_acc, P_II(t0), P_II(t_end)
         return _result(
@@ -720,7 +745,7 @@ class Propagator:
             hq = hv = hp = hPd = _EMPTY2
             hP = _EMPTY3
         else:
-            rec = 2 if record == "full" else 1
+            rec = 1 if record == "diag" else 2  # "pp": the full block, cut by the caller
             hq, hv, hp, hPd = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 3)), np.empty((M, IMU_DIM))
             hP = np.empty((M, IMU_DIM, IMU_DIM)) if rec == 2 else _EMPTY3
         Phi_acc = mod.run_kernel(
@@ -748,7 +773,7 @@ class Propagator:
         hist = None
         if record is not None:
             hist = {"q": np.empty((M, 4)), "v": np.empty((M, 3)), "p": np.empty((M, 3)), "P_diag": np.empty((M, IMU_DIM))}
-            if record == "full":
+            if record != "diag":  # "full" or "pp" (cut by the caller)
                 hist["P"] = np.empty((M, IMU_DIM, IMU_DIM))
             self._record(hist, 0, q, v, p, P_ii)
         hold = self.sample_model == "hold"

@@ -42,7 +42,9 @@ class OutputBatch:
     P_diag : numpy.ndarray, shape (M, 15)
         Error-state variances (order θ, bg, v, ba, p).
     P : numpy.ndarray, shape (M, 15, 15) or None
-        Full IMU covariance (if requested).
+        Full IMU covariance (``covariance="full"``).
+    P_pp : numpy.ndarray, shape (M, 3, 3) or None
+        Position block ``P[12:15, 12:15]`` [m²] (``covariance="full"`` or ``"pp"``).
     """
 
     t_ns: np.ndarray
@@ -53,6 +55,7 @@ class OutputBatch:
     ba: np.ndarray
     P_diag: np.ndarray
     P: np.ndarray | None = None
+    P_pp: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -115,8 +118,9 @@ def propagate_stream(
         Ignored if ``at_ns`` is given.
     at_ns : numpy.ndarray, shape (K,), int64, optional
         Output exactly at these times (those inside ``[t0, t1]``), interpolating the IMU.
-    covariance : {"diag", "full"}
-        Whether outputs carry the full 15×15 covariance.
+    covariance : {"diag", "pp", "full"}
+        What outputs carry besides the variances: also the 3×3 position block (``"pp"``, e.g. for
+        rotated 3σ ellipsoids) or the full 15×15 covariance (``"full"``, with the position block).
     on_output : callable, optional
         Receives each :class:`OutputBatch`.
     progress : callable, optional
@@ -145,7 +149,9 @@ def propagate_stream(
     summ = StreamSummary(t0_ns=epoch)
     state = state0.replace(t=0.0)
     P = np.array(P0, dtype=float)
-    hist_mode = "full" if covariance == "full" else "diag"
+    if covariance not in ("diag", "pp", "full"):
+        raise ValueError(f"covariance must be 'diag', 'pp' or 'full', got {covariance!r}")
+    hist_mode = covariance
     if at_ns is not None:
         at_ns = np.asarray(at_ns, dtype=np.int64)
         mask = at_ns >= epoch
@@ -160,10 +166,10 @@ def propagate_stream(
     last_sample_ns: int | None = None
     span = None if t1_ns is None else max(1, int(t1_ns) - epoch)
 
-    def emit(t_ns, q, p, v, bg, ba, Pd, Pf):
+    def emit(t_ns, q, p, v, bg, ba, Pd, Pf, Ppp):
         summ.n_outputs += len(t_ns)
         if on_output is not None:
-            on_output(OutputBatch(t_ns, q, p, v, bg, ba, Pd, Pf))
+            on_output(OutputBatch(t_ns, q, p, v, bg, ba, Pd, Pf, Ppp))
 
     def emit_state(st, Pm, t_ns):
         emit(
@@ -175,6 +181,7 @@ def propagate_stream(
             st.ba[None].copy(),
             np.diag(Pm)[None, :15].copy(),
             Pm[None, :15, :15].copy() if covariance == "full" else None,
+            Pm[None, 12:15, 12:15].copy() if covariance != "diag" else None,
         )
 
     def run_block(blk: ImuChunk, t_end_ns: int, final: bool = False):
@@ -209,6 +216,7 @@ def propagate_stream(
                         h.ba[sel],
                         h.P_diag[sel],
                         h.P[sel] if covariance == "full" else None,
+                        h.P_pp[sel] if covariance != "diag" else None,
                     )
                 summ.n_gaps += res.n_gaps
                 state, P = res.state, res.P

@@ -8,7 +8,8 @@ Two entry points share one implementation:
 * :class:`RerunLogger` -- the live API a VIO pipeline calls as it runs
   (``log_state`` / ``log_truth`` per sample; rows are buffered and sent in batches with
   ``send_columns``, so per-sample cost stays in the microseconds).
-* :func:`log_trajectory` -- a whole trajectory in one call (what ``eskf`` CLI uses).
+* :func:`log_trajectory` -- a whole trajectory in one call; ``eskf propagate --rrd`` instead
+  feeds a :class:`RerunLogger` block by block (``log_states`` with ``geometry_rate_hz``).
 
 What is logged
 --------------
@@ -746,6 +747,12 @@ class RerunLogger:
         ``max_geometry_points // 2`` samples, so an hour at the defaults gives ≈ 5–6 k.
     geometry_period_s : float, optional
         Initial IMU-time spacing of live 3D samples [s] (default 0.1).
+    geometry_rate_hz : float, optional
+        For a trajectory logged block by block (:meth:`log_states` / :meth:`log_truth_states`
+        called for consecutive pieces, as ``eskf propagate --rrd`` does): the 3D samples (path
+        points, ellipsoids) are the first sample of each ``1 / geometry_rate_hz`` interval of the
+        time line, the same across calls, instead of ``max_geometry_points`` per call. Default
+        None (per-call budget).
     pose_rate_hz : float or None, optional
         Rate [Hz] of IMU time at which the pose transforms (estimate and truth) are logged
         once a stream has more than ``full_rate_poses`` samples (default 30): the first sample
@@ -785,6 +792,7 @@ class RerunLogger:
         with_truth: bool = False,
         max_geometry_points: int = 2000,
         geometry_period_s: float = 0.1,
+        geometry_rate_hz: float | None = None,
         pose_rate_hz: float | None = DEFAULT_POSE_RATE_HZ,
         full_rate_poses: int = DEFAULT_FULL_RATE_POSES,
         chunk_points: int = 256,
@@ -797,6 +805,8 @@ class RerunLogger:
             raise ValueError(f"max_geometry_points must be >= 2, got {max_geometry_points}")
         if pose_rate_hz is not None and not pose_rate_hz > 0:
             raise ValueError(f"pose_rate_hz must be > 0 or None, got {pose_rate_hz}")
+        if geometry_rate_hz is not None and not geometry_rate_hz > 0:
+            raise ValueError(f"geometry_rate_hz must be > 0 or None, got {geometry_rate_hz}")
         if full_rate_poses < 0:
             raise ValueError(f"full_rate_poses must be >= 0, got {full_rate_poses}")
         rr = _rr()
@@ -861,6 +871,11 @@ class RerunLogger:
         self._poses = {
             kind: _PoseDecimator(period, self.full_rate_poses) for kind in ("est", "truth")
         }
+        # block-by-block geometry: the same time-bucket rule as the poses (no full-rate start)
+        self._geom_blocks = None
+        if geometry_rate_hz is not None:
+            gperiod = max(1, round(1e9 / float(geometry_rate_hz)))
+            self._geom_blocks = {kind: _PoseDecimator(gperiod, 0) for kind in ("est", "truth")}
         self._recent_est: OrderedDict[int, tuple] = OrderedDict()
         self._recent_truth: OrderedDict[int, tuple] = OrderedDict()
 
@@ -1040,7 +1055,8 @@ class RerunLogger:
         Notes
         -----
         At most ``max_geometry_points`` evenly spaced samples (first and last included) feed
-        the line strip and the covariance ellipsoids; the poses follow ``pose_rate_hz`` /
+        the line strip and the covariance ellipsoids (or one per ``1 / geometry_rate_hz`` of
+        IMU time, if set); the poses follow ``pose_rate_hz`` /
         ``full_rate_poses`` (the newest sample's pose is sent on :meth:`flush` / :meth:`close`
         if the rule skipped it).
         """
@@ -1055,8 +1071,7 @@ class RerunLogger:
         diag, pp = _split_covariance(P, P_diag, P_pp, n)
         if n == 0:
             return
-        gidx = _decimation_indices(n, self.max_geometry_points)
-        self._emit_estimates(t, q, p, v, g, a, diag, pp, gidx, self._poses["est"].indices(t))
+        self._emit_estimates(t, q, p, v, g, a, diag, pp, self._geometry_indices("est", t), self._poses["est"].indices(t))
 
     def log_truth_states(self, t_ns, q_IG, p_G) -> None:
         """Log a block of N ground-truth poses (poses as ``pose_rate_hz``, path decimated).
@@ -1081,7 +1096,7 @@ class RerunLogger:
             t,
             q,
             p,
-            _decimation_indices(n, self.max_geometry_points),
+            self._geometry_indices("truth", t),
             self._poses["truth"].indices(t),
         )
 
@@ -1118,6 +1133,12 @@ class RerunLogger:
         self._emit_errors(_error_rows(t, q, p, v, q_t, p_t, v_t), diag)
 
     # ---------------------------------------------------------------- internals
+    def _geometry_indices(self, kind: str, t: np.ndarray) -> np.ndarray:
+        """The 3D samples of a batched call (``kind``: "est" or "truth"; ``t`` (N,), N >= 1)."""
+        if self._geom_blocks is None:
+            return _decimation_indices(t.shape[0], self.max_geometry_points)
+        return self._geom_blocks[kind].indices(t)
+
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("RerunLogger is closed")
