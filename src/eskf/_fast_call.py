@@ -103,17 +103,26 @@ def _write_P(P, Pii, Phi, P_out, same):
         o = P_out[i]
         for j in range(15):
             o[j] = Pii[i, j]
+        if same and (3 <= i < 6 or 9 <= i < 12):
+            continue  # in place: the bias rows of the cross block are unchanged (unit rows of Φ)
         c = C[i]
         for j in range(m):
             o[15 + j] = c[j]
+    if same:
+        for i in range(m):  # the transposed cross block, bias columns unchanged
+            o = P_out[15 + i]
+            for j in range(3):
+                o[j] = C[j, i]
+                o[6 + j] = C[6 + j, i]
+                o[12 + j] = C[12 + j, i]
+        return
     for i in range(m):
         o = P_out[15 + i]
         for j in range(15):
             o[j] = C[j, i]
-        if not same:
-            r = P[15 + i]
-            for j in range(m):
-                o[15 + j] = r[15 + j]
+        r = P[15 + i]
+        for j in range(m):
+            o[15 + j] = r[15 + j]
 
 
 @njit(cache=True)
@@ -122,6 +131,8 @@ def _prepare(t, w, a, fpar, model, gap, gap_is_error, out):
 
     A gap with ``gap_is_error`` turns the status into ``GAP_ERROR``.
     """
+    for i in range(O_X):  # the header (``out`` may come uninitialised)
+        out[i] = 0.0
     oi = np.zeros(6, dtype=np.int64)
     of = np.zeros(1)
     tau, U0, Um, U1 = prepare_nodes(t, w, a, fpar[0], fpar[1], model, fpar[2], gap, oi, of)

@@ -627,7 +627,7 @@ class Propagator:
         """:meth:`propagate` in one compiled call (:func:`eskf._fast_call.propagate_call`)."""
         t, w, a, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
         mod = self._call_mod
-        out = np.zeros(mod.N_OUT)
+        out = np.empty(mod.N_OUT)  # the call fills it (header zeroed first)
         if return_history:
             rec = _REC_IDS[_record_mode(return_history)]
             ipar = self._ipar.copy()
@@ -819,7 +819,7 @@ class Propagator:
             self._fast_params()
         if self._call_mod is not None:
             t, w, a, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_target, extrapolation_limit)
-            out = np.zeros(self._call_mod.N_OUT)
+            out = np.empty(self._call_mod.N_OUT)  # the call fills it (header zeroed first)
             self._call_mod.predict_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, fpar, self._ipar, out)
             if out[0]:
                 self._call_failed(out, t, w, a, t0, t_target, extrapolation_limit)
