@@ -660,7 +660,7 @@ class Propagator:
             )
         xs = out[mod.O_X:mod.O_X + 16]
         xs.flags.writeable = False
-        new_state = NominalState._packed(xs, t_end)
+        new_state = NominalState._packed(xs, t_end, biases_of=state)
         history = None
         if return_history:
             M = int(M)

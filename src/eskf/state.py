@@ -163,11 +163,12 @@ class NominalState:
         return self
 
     @classmethod
-    def _packed(cls, x: np.ndarray, t: float) -> NominalState:
+    def _packed(cls, x: np.ndarray, t: float, biases_of: NominalState | None = None) -> NominalState:
         """From a read-only float64 ``x (16,) = [q, bg, v, ba, p]`` the library produced (unit ``q``).
 
         Internal fast path of the propagator: the fields are views of ``x`` (read-only, as views of
-        a read-only array); no validation, no copies.
+        a read-only array); no validation, no copies. ``biases_of``: take ``bg``, ``ba`` (read-only
+        arrays, safe to share) from that state instead (a propagation does not change them).
         """
         self = object.__new__(cls)
         q = x[0:4]
@@ -176,10 +177,14 @@ class NominalState:
             q.setflags(write=False)
         sq, sbg, sv, sba, sp, st = _NOMINAL_SET
         sq(self, q)
-        sbg(self, x[4:7])
         sv(self, x[7:10])
-        sba(self, x[10:13])
         sp(self, x[13:16])
+        if biases_of is None:
+            sbg(self, x[4:7])
+            sba(self, x[10:13])
+        else:
+            sbg(self, biases_of.bg)
+            sba(self, biases_of.ba)
         st(self, float(t))
         return self
 
