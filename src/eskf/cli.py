@@ -775,7 +775,9 @@ def build_parser() -> argparse.ArgumentParser:
     out = p.add_mutually_exclusive_group()
     out.add_argument("--every", type=int, default=1, metavar="N", help="output every N-th sample (default 1)")
     out.add_argument("--at", metavar="FILE", help="output at the time stamps of FILE (first column; s, or integer ns)")
-    p.add_argument("--rrd", metavar="OUT.rrd", help="write a rerun recording (needs rerun-sdk)")
+    p.add_argument("--rrd", metavar="OUT.rrd",
+                   help="write a rerun recording while propagating (needs rerun-sdk): complete time series, "
+                        "poses at 30 Hz after the first 12,000 samples, path and 3σ ellipsoids at 5 Hz")
     p.add_argument("--spawn", action="store_true", help="open a rerun viewer")
     p.add_argument("--truth", metavar="FILE", help="ground truth (TUM or EuRoC state CSV) for the summary and rerun")
     _add_input_flags(p)

@@ -55,7 +55,9 @@ interval ``t_ns // round(1e9 / pose_rate_hz)`` of the time line, so the poses fo
 clock at ``pose_rate_hz`` on average (one every 6 or 7 samples at 200 Hz → 30 Hz), and the
 newest sample gets one on ``flush`` / ``close``; batched and live logging select the same
 samples. Path and ellipsoids: ``max_geometry_points`` per batched call (evenly spaced, first
-and last kept), live a spacing in IMU time that doubles as the stream grows.
+and last kept), or with ``geometry_rate_hz`` the first sample of each ``1 / geometry_rate_hz``
+interval across calls (a trajectory logged block by block, as ``eskf propagate --rrd`` does at
+5 Hz); live a spacing in IMU time that doubles as the stream grows.
 
 Cost
 ----
