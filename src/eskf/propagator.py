@@ -269,7 +269,7 @@ def _record_mode(return_history) -> str | None:
     """``None``, ``"diag"``, ``"pp"`` or ``"full"`` from ``propagate``'s ``return_history``."""
     if not return_history:
         return None
-    if return_history is True or return_history == "diag":
+    if isinstance(return_history, (bool, np.bool_)) or return_history == "diag":
         return "diag"
     if return_history in ("full", "pp"):
         return return_history
