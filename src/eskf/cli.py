@@ -364,7 +364,7 @@ def _import_numba_without_blas_probe() -> None:
 
 
 def cmd_propagate(args) -> int:
-    from contextlib import closing
+    from contextlib import closing, suppress
 
     import numpy as np
 
@@ -535,7 +535,8 @@ def cmd_propagate(args) -> int:
             if cov is not None and not cov.closed:
                 cov.abort()
             if rr_log is not None:
-                rr_log.close()  # stop rerun's writer; AtomicOutputs removes the partial file
+                with suppress(Exception):  # the original error is the one to report
+                    rr_log.close()  # stop rerun's writer; AtomicOutputs removes the partial file
             raise
 
     if not quiet:
@@ -669,6 +670,7 @@ def cmd_simulate(args) -> int:
         # the analytic trajectory is local ENU motion placed at a geodetic origin
         traj = sim.EcefTrajectory(traj, lat_deg=args.lat, lon_deg=args.lon, height=args.height)
     ic = cfg.initial_state if cfg is not None else None
+    _collector_after_startup()
     rec = sim.simulate_imu(
         traj,
         frame,
