@@ -479,8 +479,7 @@ def cmd_propagate(args) -> int:
                     rr_log.log_states(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.bg, batch.ba,
                                       P_diag=batch.P_diag, P_pp=batch.P_pp)
                     if tr is not None:
-                        rr_log.log_errors(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.P_diag,
-                                          _truth_window(tr, int(batch.t_ns[0]), int(batch.t_ns[-1])))
+                        rr_log.log_errors(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.P_diag, tr)
 
             def on_output(batch):
                 writes.submit(batch)  # the batch's arrays are not reused by the pipeline
@@ -586,32 +585,13 @@ _RRD_GEOMETRY_HZ = 5.0  # path points and 3σ ellipsoids of --rrd/--spawn per se
 
 
 def _truth_for_recording(truth):
-    """The truth as the rerun logger's dict (``t_ns``, ``q_IG``, ``p_G``, ``v_G`` if known), or None.
-
-    Stamps made strictly increasing (sorted; the first of equal stamps kept) so that each block's
-    window can be cut by bisection (:func:`_truth_window`).
-    """
-    import numpy as np
-
+    """The truth as the rerun logger's dict (``t_ns``, ``q_IG``, ``p_G``, ``v_G`` if known), or None."""
     if truth is None or truth.p_G is None or truth.q_IG is None:
         return None
-    t = np.asarray(truth.t_ns, dtype=np.int64)
-    idx = np.argsort(t, kind="stable")
-    idx = idx[np.concatenate([[True], np.diff(t[idx]) > 0])]
-    tr = {"t_ns": t[idx], "q_IG": np.asarray(truth.q_IG)[idx], "p_G": np.asarray(truth.p_G)[idx]}
+    tr = {"t_ns": truth.t_ns, "q_IG": truth.q_IG, "p_G": truth.p_G}
     if truth.v_G is not None:
-        tr["v_G"] = np.asarray(truth.v_G)[idx]
+        tr["v_G"] = truth.v_G
     return tr
-
-
-def _truth_window(tr, t0_ns: int, t1_ns: int):
-    """The truth samples an estimate block ``[t0_ns, t1_ns]`` interpolates between (one either side)."""
-    import numpy as np
-
-    tt = tr["t_ns"]
-    lo = max(int(np.searchsorted(tt, t0_ns, side="right")) - 1, 0)
-    hi = min(int(np.searchsorted(tt, t1_ns, side="left")) + 1, tt.shape[0])
-    return {k: v[lo:hi] for k, v in tr.items()}
 
 
 def _final_error(truth, summ):

@@ -384,6 +384,13 @@ def _interpolate_truth(
     if tt.shape == t_ns.shape and np.array_equal(tt, t_ns):  # same stamps: no interpolation
         v = None if truth_v is None else truth_v[idx]
         return np.ones(t_ns.shape, bool), truth_q[idx], truth_p[idx], v
+    # only the truth samples around [t_ns[0], t_ns[-1]] take part (one either side): a block of a
+    # long run logged piece by piece costs its own length, not the truth's
+    lo = max(int(np.searchsorted(tt, t_ns.min(), side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(tt, t_ns.max(), side="left")) + 1, tt.shape[0])
+    if lo > 0 or hi < tt.shape[0]:
+        idx = slice(lo, hi) if isinstance(idx, slice) else idx[lo:hi]
+        tt = tt[lo:hi]
     mask = (t_ns >= tt[0]) & (t_ns <= tt[-1])
     # float seconds relative to the first truth stamp keep ns resolution over hours
     x = (t_ns[mask] - tt[0]).astype(np.float64)
