@@ -817,9 +817,10 @@ def _series_tables():
 _CO, _XLIM = _series_tables()
 
 # 3×3 blocks of the workspace wsp (K, 3, 3)
-_B, _D, _U, _V, _R, _J1, _J2, _PTG, _PVT, _PVG, _PVA, _PPT, _PPG, _PPA, _BJ3, _BJ4 = range(16)
-_G0, _G1, _G2, _SA, _SR, _TMP = range(16, 22)
-_NWSP = 22
+# (Φθθ = R, Φvθ = B J1 (_PVT), Φpθ = B J2 (_PPT); the other Φ blocks are scaled copies, formed
+# where they are used: see _phi_rows)
+_B, _D, _U, _V, _R, _J1, _J2, _PVT, _PPT, _BJ3, _BJ4, _TMP = range(12)
+_NWSP = 12
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -890,32 +891,15 @@ def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
     _polyw(wsp, _R, 1.0, h * ser[0], h2 * ser[1], w0, w1, w2)
     _polyw(wsp, _J1, h, h2 * ser[2], h3 * ser[3], w0, w1, w2)
     _polyw(wsp, _J2, 0.5 * h2, h3 * ser[4], h4 * ser[5], w0, w1, w2)
-    for i in range(3):
-        for j in range(3):
-            wsp[_PTG, i, j] = -wsp[_J1, i, j]
     _bcomb(wsp, _PVT, h, h2 * ser[2], h3 * ser[3])  # B J1
     _bcomb(wsp, _PPT, 0.5 * h2, h3 * ser[4], h4 * ser[5])  # B J2
     _bcomb(wsp, _BJ3, h3 / 6.0, h4 * ser[6], h5 * ser[7])  # B J3
     _bcomb(wsp, _BJ4, h4 / 24.0, h5 * ser[8], h6 * ser[9])  # B J4
+    # the blocks Φθbg = -J1, Φvbg = -B J2, Φpbg = -B J3, Φvba = D h, Φpba = D h²/2 are not
+    # stored: their users (_phi_rows, _acc_update) scale J1, B J2 (_PPT), B J3 and D when loading
     hh = 0.5 * h2
-    for i in range(3):
-        for j in range(3):
-            wsp[_PVG, i, j] = -wsp[_PPT, i, j]
-            wsp[_PPG, i, j] = -wsp[_BJ3, i, j]
-            wsp[_PVA, i, j] = wsp[_D, i, j] * h
-            wsp[_PPA, i, j] = wsp[_D, i, j] * hh
-    # Gram blocks: G0 = B Bᵀ, G1 = U Bᵀ (= B W Bᵀ), G2 = U Uᵀ (= -B W² Bᵀ); S_a, S_r = D diag(q) Dᵀ
     qa0, qa1, qa2 = qc[6], qc[7], qc[8]
     qr0, qr1, qr2 = qc[9], qc[10], qc[11]
-    for i in range(3):
-        for j in range(3):
-            wsp[_G0, i, j] = wsp[_B, i, 0] * wsp[_B, j, 0] + wsp[_B, i, 1] * wsp[_B, j, 1] + wsp[_B, i, 2] * wsp[_B, j, 2]
-            wsp[_G1, i, j] = wsp[_U, i, 0] * wsp[_B, j, 0] + wsp[_U, i, 1] * wsp[_B, j, 1] + wsp[_U, i, 2] * wsp[_B, j, 2]
-            wsp[_G2, i, j] = wsp[_U, i, 0] * wsp[_U, j, 0] + wsp[_U, i, 1] * wsp[_U, j, 1] + wsp[_U, i, 2] * wsp[_U, j, 2]
-            di0, di1, di2 = wsp[_D, i, 0], wsp[_D, i, 1], wsp[_D, i, 2]
-            dj0, dj1, dj2 = wsp[_D, j, 0], wsp[_D, j, 1], wsp[_D, j, 2]
-            wsp[_SA, i, j] = di0 * qa0 * dj0 + di1 * qa1 * dj1 + di2 * qa2 * dj2
-            wsp[_SR, i, j] = di0 * qr0 * dj0 + di1 * qr1 * dj1 + di2 * qr2 * dj2
     qg = qc[0]
     qb = qc[3]
     # μ_k(a, b) for the pairs: index p -> (μ0, μ1, μ2)
@@ -973,13 +957,21 @@ def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
     sv1, sv3 = h, h3 / 3.0
     sp1, sp3 = 0.5 * h2, h4 / 8.0
     sq1, sq3 = h3 / 3.0, h5 / 20.0
+    # Gram blocks, entry by entry: G0 = B Bᵀ, G1 = U Bᵀ (= B W Bᵀ), G2 = U Uᵀ (= -B W² Bᵀ);
+    # S_a, S_r = D diag(q) Dᵀ
     for i in range(3):
+        bi0, bi1, bi2 = wsp[_B, i, 0], wsp[_B, i, 1], wsp[_B, i, 2]
+        ui0, ui1, ui2 = wsp[_U, i, 0], wsp[_U, i, 1], wsp[_U, i, 2]
+        di0, di1, di2 = wsp[_D, i, 0], wsp[_D, i, 1], wsp[_D, i, 2]
         for j in range(3):
-            G0 = wsp[_G0, i, j]
-            G1 = wsp[_G1, i, j]
-            G2 = wsp[_G2, i, j]
-            sa = wsp[_SA, i, j]
-            sr = wsp[_SR, i, j]
+            bj0, bj1, bj2 = wsp[_B, j, 0], wsp[_B, j, 1], wsp[_B, j, 2]
+            uj0, uj1, uj2 = wsp[_U, j, 0], wsp[_U, j, 1], wsp[_U, j, 2]
+            dj0, dj1, dj2 = wsp[_D, j, 0], wsp[_D, j, 1], wsp[_D, j, 2]
+            G0 = bi0 * bj0 + bi1 * bj1 + bi2 * bj2
+            G1 = ui0 * bj0 + ui1 * bj1 + ui2 * bj2
+            G2 = ui0 * uj0 + ui1 * uj1 + ui2 * uj2
+            sa = di0 * qa0 * dj0 + di1 * qa1 * dj1 + di2 * qa2 * dj2
+            sr = di0 * qr0 * dj0 + di1 * qr1 * dj1 + di2 * qr2 * dj2
             Qw[6 + i, 12 + j] = 2.0 * (f0 * G0 - f1 * G1 - f2 * G2 + sa * sp1 + sr * sp3)
             if j >= i:
                 f = 1.0 if j == i else 2.0
@@ -991,59 +983,76 @@ def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
 def _phi_rows(S, Dst, wsp, h, Q, addq):
     """Dst = Φ S (+ Q if addq) over 16 columns, Φ's blocks in wsp; S, Dst, Q flat (256,) row-major 16×16.
 
-    Flat arrays with constant offsets and one column loop per block row (the three rows of a block
-    share their loads of S) let LLVM vectorise each loop over the 16 columns with one alias check.
+    Flat arrays with constant offsets and one column loop per group of rows (rows that share their
+    loads of S) let LLVM vectorise each loop over the 16 columns with one alias check. Φ's θ, b_g and
+    b_a column blocks are [R, -J1, 0] (θ rows), [B J1, -B J2, D h] (v rows), [B J2, -B J3, D h²/2]
+    (p rows); the v and p rows are one loop, so that D S_ba is formed once for both.
     """
-    for blk in range(3):  # 0: θ rows, 1: v rows, 2: p rows
-        if blk == 0:
-            ia, ib, ic = _R, _PTG, _PTG
-        elif blk == 1:
-            ia, ib, ic = _PVT, _PVG, _PVA
-        else:
-            ia, ib, ic = _PPT, _PPG, _PPA
-        a00, a01, a02 = wsp[ia, 0, 0], wsp[ia, 0, 1], wsp[ia, 0, 2]
-        a10, a11, a12 = wsp[ia, 1, 0], wsp[ia, 1, 1], wsp[ia, 1, 2]
-        a20, a21, a22 = wsp[ia, 2, 0], wsp[ia, 2, 1], wsp[ia, 2, 2]
-        b00, b01, b02 = wsp[ib, 0, 0], wsp[ib, 0, 1], wsp[ib, 0, 2]
-        b10, b11, b12 = wsp[ib, 1, 0], wsp[ib, 1, 1], wsp[ib, 1, 2]
-        b20, b21, b22 = wsp[ib, 2, 0], wsp[ib, 2, 1], wsp[ib, 2, 2]
-        if blk == 0:
-            for j in range(16):
-                s0, s1, s2 = S[j], S[16 + j], S[32 + j]
-                s3, s4, s5 = S[48 + j], S[64 + j], S[80 + j]
-                x0 = a00 * s0 + a01 * s1 + a02 * s2 + b00 * s3 + b01 * s4 + b02 * s5
-                x1 = a10 * s0 + a11 * s1 + a12 * s2 + b10 * s3 + b11 * s4 + b12 * s5
-                x2 = a20 * s0 + a21 * s1 + a22 * s2 + b20 * s3 + b21 * s4 + b22 * s5
-                if addq:
-                    x0 += Q[j]
-                    x1 += Q[16 + j]
-                    x2 += Q[32 + j]
-                Dst[j] = x0
-                Dst[16 + j] = x1
-                Dst[32 + j] = x2
-        else:
-            c00, c01, c02 = wsp[ic, 0, 0], wsp[ic, 0, 1], wsp[ic, 0, 2]
-            c10, c11, c12 = wsp[ic, 1, 0], wsp[ic, 1, 1], wsp[ic, 1, 2]
-            c20, c21, c22 = wsp[ic, 2, 0], wsp[ic, 2, 1], wsp[ic, 2, 2]
-            o = 96 if blk == 1 else 192  # first row of the block (6 or 12) × 16
-            hv = 0.0 if blk == 1 else h  # Φ_pv = h I
-            for j in range(16):
-                s0, s1, s2 = S[j], S[16 + j], S[32 + j]
-                s3, s4, s5 = S[48 + j], S[64 + j], S[80 + j]
-                s9, s10, s11 = S[144 + j], S[160 + j], S[176 + j]
-                x0 = (S[o + j] + hv * S[96 + j] + a00 * s0 + a01 * s1 + a02 * s2
-                      + b00 * s3 + b01 * s4 + b02 * s5 + c00 * s9 + c01 * s10 + c02 * s11)
-                x1 = (S[o + 16 + j] + hv * S[112 + j] + a10 * s0 + a11 * s1 + a12 * s2
-                      + b10 * s3 + b11 * s4 + b12 * s5 + c10 * s9 + c11 * s10 + c12 * s11)
-                x2 = (S[o + 32 + j] + hv * S[128 + j] + a20 * s0 + a21 * s1 + a22 * s2
-                      + b20 * s3 + b21 * s4 + b22 * s5 + c20 * s9 + c21 * s10 + c22 * s11)
-                if addq:
-                    x0 += Q[o + j]
-                    x1 += Q[o + 16 + j]
-                    x2 += Q[o + 32 + j]
-                Dst[o + j] = x0
-                Dst[o + 16 + j] = x1
-                Dst[o + 32 + j] = x2
+    r00, r01, r02 = wsp[_R, 0, 0], wsp[_R, 0, 1], wsp[_R, 0, 2]
+    r10, r11, r12 = wsp[_R, 1, 0], wsp[_R, 1, 1], wsp[_R, 1, 2]
+    r20, r21, r22 = wsp[_R, 2, 0], wsp[_R, 2, 1], wsp[_R, 2, 2]
+    j00, j01, j02 = wsp[_J1, 0, 0], wsp[_J1, 0, 1], wsp[_J1, 0, 2]
+    j10, j11, j12 = wsp[_J1, 1, 0], wsp[_J1, 1, 1], wsp[_J1, 1, 2]
+    j20, j21, j22 = wsp[_J1, 2, 0], wsp[_J1, 2, 1], wsp[_J1, 2, 2]
+    for j in range(16):  # θ rows: R S_θ - J1 S_bg
+        s0, s1, s2 = S[j], S[16 + j], S[32 + j]
+        s3, s4, s5 = S[48 + j], S[64 + j], S[80 + j]
+        x0 = r00 * s0 + r01 * s1 + r02 * s2 - (j00 * s3 + j01 * s4 + j02 * s5)
+        x1 = r10 * s0 + r11 * s1 + r12 * s2 - (j10 * s3 + j11 * s4 + j12 * s5)
+        x2 = r20 * s0 + r21 * s1 + r22 * s2 - (j20 * s3 + j21 * s4 + j22 * s5)
+        if addq:
+            x0 += Q[j]
+            x1 += Q[16 + j]
+            x2 += Q[32 + j]
+        Dst[j] = x0
+        Dst[16 + j] = x1
+        Dst[32 + j] = x2
+    a00, a01, a02 = wsp[_PVT, 0, 0], wsp[_PVT, 0, 1], wsp[_PVT, 0, 2]  # B J1
+    a10, a11, a12 = wsp[_PVT, 1, 0], wsp[_PVT, 1, 1], wsp[_PVT, 1, 2]
+    a20, a21, a22 = wsp[_PVT, 2, 0], wsp[_PVT, 2, 1], wsp[_PVT, 2, 2]
+    b00, b01, b02 = wsp[_PPT, 0, 0], wsp[_PPT, 0, 1], wsp[_PPT, 0, 2]  # B J2
+    b10, b11, b12 = wsp[_PPT, 1, 0], wsp[_PPT, 1, 1], wsp[_PPT, 1, 2]
+    b20, b21, b22 = wsp[_PPT, 2, 0], wsp[_PPT, 2, 1], wsp[_PPT, 2, 2]
+    c00, c01, c02 = wsp[_BJ3, 0, 0], wsp[_BJ3, 0, 1], wsp[_BJ3, 0, 2]  # B J3
+    c10, c11, c12 = wsp[_BJ3, 1, 0], wsp[_BJ3, 1, 1], wsp[_BJ3, 1, 2]
+    c20, c21, c22 = wsp[_BJ3, 2, 0], wsp[_BJ3, 2, 1], wsp[_BJ3, 2, 2]
+    d00, d01, d02 = wsp[_D, 0, 0], wsp[_D, 0, 1], wsp[_D, 0, 2]
+    d10, d11, d12 = wsp[_D, 1, 0], wsp[_D, 1, 1], wsp[_D, 1, 2]
+    d20, d21, d22 = wsp[_D, 2, 0], wsp[_D, 2, 1], wsp[_D, 2, 2]
+    hh = 0.5 * (h * h)
+    for j in range(16):  # v rows: S_v + B J1 S_θ - B J2 S_bg + h D S_ba; p rows: S_p + h S_v + B J2 S_θ - B J3 S_bg + h²/2 D S_ba
+        s0, s1, s2 = S[j], S[16 + j], S[32 + j]
+        s3, s4, s5 = S[48 + j], S[64 + j], S[80 + j]
+        v0, v1, v2 = S[96 + j], S[112 + j], S[128 + j]
+        s9, s10, s11 = S[144 + j], S[160 + j], S[176 + j]
+        y0 = d00 * s9 + d01 * s10 + d02 * s11
+        y1 = d10 * s9 + d11 * s10 + d12 * s11
+        y2 = d20 * s9 + d21 * s10 + d22 * s11
+        e0 = b00 * s0 + b01 * s1 + b02 * s2  # B J2 S_θ (p rows) ...
+        e1 = b10 * s0 + b11 * s1 + b12 * s2
+        e2 = b20 * s0 + b21 * s1 + b22 * s2
+        f0 = b00 * s3 + b01 * s4 + b02 * s5  # ... and B J2 S_bg (v rows)
+        f1 = b10 * s3 + b11 * s4 + b12 * s5
+        f2 = b20 * s3 + b21 * s4 + b22 * s5
+        x0 = v0 + a00 * s0 + a01 * s1 + a02 * s2 - f0 + h * y0
+        x1 = v1 + a10 * s0 + a11 * s1 + a12 * s2 - f1 + h * y1
+        x2 = v2 + a20 * s0 + a21 * s1 + a22 * s2 - f2 + h * y2
+        z0 = S[192 + j] + h * v0 + e0 - (c00 * s3 + c01 * s4 + c02 * s5) + hh * y0
+        z1 = S[208 + j] + h * v1 + e1 - (c10 * s3 + c11 * s4 + c12 * s5) + hh * y1
+        z2 = S[224 + j] + h * v2 + e2 - (c20 * s3 + c21 * s4 + c22 * s5) + hh * y2
+        if addq:
+            x0 += Q[96 + j]
+            x1 += Q[112 + j]
+            x2 += Q[128 + j]
+            z0 += Q[192 + j]
+            z1 += Q[208 + j]
+            z2 += Q[224 + j]
+        Dst[96 + j] = x0
+        Dst[112 + j] = x1
+        Dst[128 + j] = x2
+        Dst[192 + j] = z0
+        Dst[208 + j] = z1
+        Dst[224 + j] = z2
     for j in range(48):  # bias rows: identity
         x = S[48 + j]
         y = S[144 + j]
@@ -1100,13 +1109,15 @@ def _acc_update(acc, wsp, h):
         acc[j] = r00 * a0 + r01 * a1 + r02 * a2
         acc[8 + j] = r10 * a0 + r11 * a1 + r12 * a2
         acc[16 + j] = r20 * a0 + r21 * a1 + r22 * a2
+    hh = 0.5 * (h * h)
     for i in range(3):
         for j in range(3):
-            acc[8 * i + 3 + j] += wsp[_PTG, i, j]
-            acc[24 + 8 * i + 3 + j] += wsp[_PVG, i, j]
-            acc[48 + 8 * i + 3 + j] += wsp[_PPG, i, j]
-            acc[81 + 3 * i + j] += h * acc[72 + 3 * i + j] + wsp[_PPA, i, j]  # the old v-b_a block
-            acc[72 + 3 * i + j] += wsp[_PVA, i, j]
+            acc[8 * i + 3 + j] -= wsp[_J1, i, j]  # Φθbg = -J1
+            acc[24 + 8 * i + 3 + j] -= wsp[_PPT, i, j]  # Φvbg = -B J2
+            acc[48 + 8 * i + 3 + j] -= wsp[_BJ3, i, j]  # Φpbg = -B J3
+            d = wsp[_D, i, j]
+            acc[81 + 3 * i + j] += h * acc[72 + 3 * i + j] + d * hh  # the old v-b_a block; Φpba = D h²/2
+            acc[72 + 3 * i + j] += d * h  # Φvba = D h
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
