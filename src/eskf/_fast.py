@@ -1020,7 +1020,8 @@ def _phi_rows(S, Dst, wsp, h, Q, addq):
     d10, d11, d12 = wsp[_D, 1, 0], wsp[_D, 1, 1], wsp[_D, 1, 2]
     d20, d21, d22 = wsp[_D, 2, 0], wsp[_D, 2, 1], wsp[_D, 2, 2]
     hh = 0.5 * (h * h)
-    for j in range(16):  # v rows: S_v + B J1 S_θ - B J2 S_bg + h D S_ba; p rows: S_p + h S_v + B J2 S_θ - B J3 S_bg + h²/2 D S_ba
+    # v rows: S_v + B J1 S_θ - B J2 S_bg + h D S_ba; p rows: S_p + h S_v + B J2 S_θ - B J3 S_bg + h²/2 D S_ba
+    for j in range(16):
         s0, s1, s2 = S[j], S[16 + j], S[32 + j]
         s3, s4, s5 = S[48 + j], S[64 + j], S[80 + j]
         v0, v1, v2 = S[96 + j], S[112 + j], S[128 + j]
