@@ -27,6 +27,7 @@ from eskf import (  # noqa: E402
     FigureEightTrajectory,
     ImuNoise,
     LocalFrame,
+    NominalState,
     Propagator,
     augment_clone,
     simulate_imu,
@@ -564,3 +565,24 @@ def test_out_rejected_and_untouched_on_error():
     with pytest.raises(Exception, match="before"):  # target before the state: nothing written
         prop.propagate(s0, Pi, t, w, a, t_end=s0.t - 1.0, out=Pi)
     assert np.array_equal(Pi, P)
+
+
+@pytest.mark.parametrize("backend", ["numba", "reference"])
+def test_output_quaternion_has_the_canonical_sign(backend):
+    """A spin past 2π flips q4 negative mid-way: the propagated (and predicted) q has q4 >= 0 and is
+    the analytic rotation; the compiled call writes the sign itself (NominalState._packed trusts it)."""
+    rate, wz = 200.0, 2.0
+    t = np.arange(0.0, 2.5 + 1e-9, 1.0 / rate)  # 5 rad about z: q4 = cos(2.5) < 0 before the flip
+    w = np.tile([0.0, 0.0, wz], (t.size, 1))
+    a = np.tile([0.0, 0.0, 9.81], (t.size, 1))  # at rest against gravity, spinning
+    prop = Propagator(LocalFrame(), NOISE, backend=backend)
+    s0 = NominalState.identity()
+    for te in (2.5, 1.2):
+        r = prop.propagate(s0, np.eye(15) * 1e-6, t, w, a, t_end=te)
+        q_pred = prop.predict_pose(s0, t, w, a, te).q
+        ang = wz * te  # body rotated by +ang about z: C(q_IG) = Rz(ang)ᵀ, JPL q_IG = [sin(ang/2) z, cos(ang/2)]
+        q_true = np.array([0.0, 0.0, np.sin(ang / 2), np.cos(ang / 2)])
+        q_true = q_true if q_true[3] >= 0 else -q_true
+        for q in (r.state.q, q_pred):
+            assert q[3] >= 0.0
+            np.testing.assert_allclose(q, q_true, atol=1e-9)

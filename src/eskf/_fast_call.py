@@ -16,8 +16,11 @@ loaded from the cache once, shared by both entry points).
 Packed arguments (built by the propagator):
 
 ``fpar`` (25,) float64
-    ``[t0, t_end, extrapolation limit, gap threshold (inf: none), diag(Qc) (12), omega_G (3),
-    gravity vector (3), gravity parameters (3)]``.
+    ``[unused (2), extrapolation limit, gap threshold (inf: none), diag(Qc) (12), omega_G (3),
+    gravity vector (3), gravity parameters (3)]``: the propagator's, shared by its calls.
+``t0, t_end, lim`` float
+    The call's start and end times [s] and extrapolation limit [s] (scalars: no per-call copy of
+    ``fpar``).
 ``ipar`` (8,) int64
     ``[sample model id, integrator id, hold, record (0/1/2), gap policy is "error", local,
     rotating, gravity mode]`` (the last three for :func:`predict_call`; ``local``: non-rotating
@@ -42,7 +45,7 @@ N_FPAR = 25
 # ``out`` (N_OUT,) float64, filled by the calls:
 # [0:8]  status, index, n_dup, n_used, n_gaps, i_longest_gap, cholesky_ok, M (nodes)
 # [8:12] max_dt, asymmetry of the final IMU block, start and end time of the longest gap
-# [12:28] x at t_end, [28:253] Φ_acc (15×15, C order), [253:478] P_II at t0, [478:703] P_II at
+# [12:28] x at t_end (q with q4 >= 0), [28:253] Φ_acc (15×15, C order), [253:478] P_II at t0, [478:703] P_II at
 # t_end (the propagator computes Qd_acc = P_II(t_end) - Φ_acc P_II(t0) Φ_accᵀ from them when asked:
 # ~2 µs of a VIO call that most callers never read)
 O_X, O_PHI, O_P0, O_P1, N_OUT = 12, 28, 253, 478, 703
@@ -126,7 +129,7 @@ def _write_P(P, Pii, Phi, P_out, same):
 
 
 @njit(cache=True)
-def _prepare(t, w, a, fpar, model, gap, gap_is_error, out):
+def _prepare(t, w, a, t0, t_end, lim, model, gap, gap_is_error, out):
     """:func:`prepare_nodes` (same argument types as from Python); status etc. into ``out``.
 
     A gap with ``gap_is_error`` turns the status into ``GAP_ERROR``.
@@ -135,7 +138,7 @@ def _prepare(t, w, a, fpar, model, gap, gap_is_error, out):
         out[i] = 0.0
     oi = np.zeros(6, dtype=np.int64)
     of = np.zeros(1)
-    tau, U0, Um, U1 = prepare_nodes(t, w, a, fpar[0], fpar[1], model, fpar[2], gap, oi, of)
+    tau, U0, Um, U1 = prepare_nodes(t, w, a, t0, t_end, model, lim, gap, oi, of)
     for i in range(6):
         out[i] = oi[i]
     out[7] = tau.shape[0]
@@ -173,7 +176,8 @@ def _unpack(x, fpar):
 
 
 @njit(cache=True, fastmath=_FM, nogil=True)
-def propagate_call(t, w, a, q0, bg0, v0, ba0, p0, P, fpar, ipar, out, P_out, same, htau, hq, hv, hp, hPd, hP):
+def propagate_call(t, w, a, q0, bg0, v0, ba0, p0, P, fpar, ipar, t0, t_end, lim, out, P_out, same,
+                   htau, hq, hv, hp, hPd, hP):
     """The compiled part of one local-frame propagation, the new covariance into ``P_out`` (n×n).
 
     ``same``: ``P_out`` is ``P`` (in place). Fills ``out`` (see ``N_OUT``); returns whether the status
@@ -185,7 +189,7 @@ def propagate_call(t, w, a, q0, bg0, v0, ba0, p0, P, fpar, ipar, out, P_out, sam
     method = ipar[1]
     hold = ipar[2] != 0
     record = ipar[3]
-    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, model, fpar[3], ipar[4] != 0, out)
+    tau, U0, Um, U1, ok = _prepare(t, w, a, t0, t_end, lim, model, fpar[3], ipar[4] != 0, out)
     if not ok:
         return False
     M = tau.shape[0]
@@ -215,8 +219,9 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
     """The end of :func:`propagate_call` after the kernel: state, ``Φ_acc``, the IMU block before
     (``P0``) and after (``Pii``) and the health into ``out``, the new covariance into ``P_out``.
     """
+    sgn = -1.0 if q[3] < 0.0 else 1.0  # the output quaternion has q4 >= 0 (NominalState's sign)
     for i in range(4):
-        out[O_X + i] = q[i]
+        out[O_X + i] = sgn * q[i]
     for i in range(3):
         out[O_X + 4 + i] = x[4 + i]
         out[O_X + 7 + i] = v[i]
@@ -240,9 +245,9 @@ def finish_call(x, P, P0, Pii, Phi, q, v, p, out, P_out, same):
 
 
 @njit(cache=True, fastmath=_FM, nogil=True)
-def predict_call(t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, out):
+def predict_call(t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, t0, t_end, lim, out):
     """Nominal state only, into ``out[O_X:O_X + 16]`` (status etc. as :func:`propagate_call`)."""
-    tau, U0, Um, U1, ok = _prepare(t, w, a, fpar, ipar[0], fpar[3], ipar[4] != 0, out)
+    tau, U0, Um, U1, ok = _prepare(t, w, a, t0, t_end, lim, ipar[0], fpar[3], ipar[4] != 0, out)
     if not ok:
         return
     x = np.empty(16)
@@ -261,8 +266,9 @@ def predict_call(t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, out):
                   gmode, gvec, gpar, wk)
     for i in range(16):
         out[O_X + i] = x[i]
+    sgn = -1.0 if q[3] < 0.0 else 1.0  # q4 >= 0, as finish_call
     for i in range(4):
-        out[O_X + i] = q[i]
+        out[O_X + i] = sgn * q[i]
     for i in range(3):
         out[O_X + 7 + i] = v[i]
         out[O_X + 13 + i] = p[i]

@@ -133,15 +133,19 @@ class PropagationResult:
     max_dt: float
     health: CovarianceHealth | None
     history: PropagationHistory | None = None
-    # Qd (15, 15), or (P_II(t0), P_II(t_end)) to form it from on first access (see Qd)
-    _qd: np.ndarray | tuple | None = field(default=None, repr=False, compare=False)
+    # Qd (15, 15), or the compiled call's output buffer (1-D, eskf._fast_call.N_OUT) that holds
+    # P_II(t0) and P_II(t_end), to form Qd from on first access (see Qd)
+    _qd: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def Qd(self) -> np.ndarray:
         """Accumulated discrete noise ``P_II(t_end) − Φ P_II(t0) Φᵀ`` (15, 15), symmetrised."""
         qd = self._qd
-        if type(qd) is tuple:
-            P0, P1 = qd
+        if qd is not None and qd.ndim == 1:
+            from ._fast_call import O_P0, O_P1
+
+            P0 = qd[O_P0:O_P1].reshape(IMU_DIM, IMU_DIM)
+            P1 = qd[O_P1:O_P1 + IMU_DIM * IMU_DIM].reshape(IMU_DIM, IMU_DIM)
             S = P1 - self.Phi @ P0 @ self.Phi.T
             qd = 0.5 * (S + S.T)
             _RESULT_QD(self, qd)  # cached (the value is a pure function of the fields)
@@ -154,7 +158,8 @@ _RESULT_QD = _RESULT_SET[-1]
 
 def _result(state, P, Phi, n_used, n_steps, n_dup, n_gaps, max_dt, health, history, qd) -> PropagationResult:
     """``PropagationResult`` from all its fields, in order, without the frozen dataclass's per-field
-    ``object.__setattr__`` (~3 µs of a ~25 µs VIO call). ``qd``: ``Qd`` or ``(P_II(t0), P_II(t_end))``.
+    ``object.__setattr__`` (~3 µs of a ~25 µs VIO call). ``qd``: ``Qd`` or the compiled call's output
+    buffer (see ``PropagationResult._qd``).
     """
     r = object.__new__(PropagationResult)
     s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10 = _RESULT_SET
@@ -576,7 +581,7 @@ class Propagator:
             P_out[IMU_DIM:, :IMU_DIM] = cross.T
         Qd_acc = 0.5 * (Qd_acc + Qd_acc.T)
         health = check_covariance(
-            P_ii, tol=self.psd_tolerance, where=f"after propagation to t={tau[-1]!r} s", exact=False
+            P_ii, tol=self.psd_tolerance, where=f"after propagation to t={float(tau[-1])!r} s", exact=False
         )
         history = None
         if hist is not None:
@@ -595,7 +600,7 @@ class Propagator:
                        Qd_acc)
 
     def _call_inputs(self, state, t, omega_m, accel_m, t_end, extrapolation_limit):
-        """Arrays for :mod:`eskf._fast_call`: ``(t, w, a, fpar, t0)`` (C-contiguous, writable)."""
+        """Inputs of :mod:`eskf._fast_call`: ``(t, w, a, t0, t_end, lim)`` (arrays C-contiguous, writable)."""
         t = np.asarray(t, dtype=float)
         t = _c(t if t.ndim == 1 else t.reshape(-1))
         w = _c(np.asarray(omega_m, dtype=float))
@@ -606,12 +611,9 @@ class Propagator:
                 f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
             )
         t0 = float(state.t)
-        fpar = self._fpar.copy()
-        fpar[0] = t0
-        fpar[1] = (float(t[-1]) if n else t0) if t_end is None else float(t_end)
-        if extrapolation_limit is not None:
-            fpar[2] = float(extrapolation_limit)
-        return t, w, a, fpar, t0
+        te = (float(t[-1]) if n else t0) if t_end is None else float(t_end)
+        lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
+        return t, w, a, t0, te, lim
 
     def _call_failed(self, out, t, w, a, t0, t_end, extrapolation_limit):
         """Raise the error of a failed compiled call (the reference functions word it)."""
@@ -625,7 +627,7 @@ class Propagator:
 
     def _propagate_call(self, state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit, P_out):
         """:meth:`propagate` in one compiled call (:func:`eskf._fast_call.propagate_call`)."""
-        t, w, a, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
+        t, w, a, t0, te, lim = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
         mod = self._call_mod
         out = np.empty(mod.N_OUT)  # the call fills it (header zeroed first)
         if return_history:
@@ -643,14 +645,14 @@ class Propagator:
         if P_out is None:
             P_out = np.empty_like(P)
         # the state's arrays are read-only float64 vectors (NominalState): one compiled signature
-        mod.propagate_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, P, fpar, ipar, out, P_out,
-                           same, *hist)
+        mod.propagate_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, P, self._fpar, ipar, t0, te, lim,
+                           out, P_out, same, *hist)
         status, _, n_dup, n_used, n_gaps, _, chol_ok, M, max_dt, asym = out[:10].tolist()
         if status:
             self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
         if n_gaps:
             self._report_gaps(out[10:12], int(n_gaps), 0)
-        t_end = fpar[1]
+        t_end = te
         if chol_ok:  # positive definite (CovarianceHealth is immutable: one instance for the usual case)
             health = _HEALTH_PD if asym == 0.0 else CovarianceHealth(True, float("nan"), asym, ())
         else:
@@ -670,10 +672,10 @@ class Propagator:
                 ba=np.broadcast_to(state.ba, (M, 3)).copy(), p=hp, P_diag=hPd,
                 P=hP if rec == 2 else None, P_pp=hP if rec == 3 else _pp_of(hP) if rec == 2 else None,
             )
-        m15 = out[mod.O_PHI:].reshape(3, IMU_DIM, IMU_DIM)  # Φ_acc, P_II(t0), P_II(t_end)
+        # Φ_acc; the result's Qd is formed from P_II(t0) and P_II(t_end) in ``out`` when first read
         return _result(
-            new_state, P_out, m15[0], int(n_used), int(M) - 1, int(n_dup), int(n_gaps), max_dt, health, history,
-            (m15[1], m15[2]),
+            new_state, P_out, out[mod.O_PHI:mod.O_P0].reshape(IMU_DIM, IMU_DIM), int(n_used), int(M) - 1,
+            int(n_dup), int(n_gaps), max_dt, health, history, out,
         )
 
     def _fast_params(self):
@@ -711,7 +713,6 @@ class Propagator:
 
         local = not rot and gmode == 0
         fpar = np.zeros(_fast_call.N_FPAR)
-        fpar[2] = self.extrapolation_limit
         fpar[3] = np.inf if self.gap_threshold is None else float(self.gap_threshold)
         fpar[4:16] = qc
         fpar[16:19] = wG
@@ -818,16 +819,17 @@ class Propagator:
         if self._fast is None:
             self._fast_params()
         if self._call_mod is not None:
-            t, w, a, fpar, t0 = self._call_inputs(state, t, omega_m, accel_m, t_target, extrapolation_limit)
+            t, w, a, t0, te, lim = self._call_inputs(state, t, omega_m, accel_m, t_target, extrapolation_limit)
             out = np.empty(self._call_mod.N_OUT)  # the call fills it (header zeroed first)
-            self._call_mod.predict_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, fpar, self._ipar, out)
+            self._call_mod.predict_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, self._fpar,
+                                        self._ipar, t0, te, lim, out)
             if out[0]:
                 self._call_failed(out, t, w, a, t0, t_target, extrapolation_limit)
             if out[4]:
                 self._report_gaps(out[10:12], int(out[4]), 0)
             xs = out[self._call_mod.O_X:self._call_mod.O_X + 16]
             xs.flags.writeable = False
-            return NominalState._packed(xs, fpar[1])
+            return NominalState._packed(xs, te)
         tau, U0, Um, U1, *_ = self._prepare(state.t, t_target, t, omega_m, accel_m, extrapolation_limit)
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)

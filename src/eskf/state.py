@@ -164,19 +164,16 @@ class NominalState:
 
     @classmethod
     def _packed(cls, x: np.ndarray, t: float, biases_of: NominalState | None = None) -> NominalState:
-        """From a read-only float64 ``x (16,) = [q, bg, v, ba, p]`` the library produced (unit ``q``).
+        """From a read-only float64 ``x (16,) = [q, bg, v, ba, p]`` the library produced (unit ``q``
+        with the canonical sign ``q[3] >= 0``: the compiled calls write it so).
 
         Internal fast path of the propagator: the fields are views of ``x`` (read-only, as views of
         a read-only array); no validation, no copies. ``biases_of``: take ``bg``, ``ba`` (read-only
         arrays, safe to share) from that state instead (a propagation does not change them).
         """
         self = object.__new__(cls)
-        q = x[0:4]
-        if q[3] < 0.0:
-            q = -q
-            q.setflags(write=False)
         sq, sbg, sv, sba, sp, st = _NOMINAL_SET
-        sq(self, q)
+        sq(self, x[0:4])
         sv(self, x[7:10])
         sp(self, x[13:16])
         if biases_of is None:
