@@ -77,6 +77,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -151,12 +152,15 @@ class FilterCounters:
     skipped: int = 0
 
 
-@dataclass(frozen=True, slots=True)
-class _Plan:
+class _Plan(NamedTuple):
+    """The samples ``[i0, i1)`` (buffer-relative) a propagation to ``t_target`` uses (a tuple: built
+    on every camera interval)."""
+
     i0: int
     i1: int
     short: bool
     extrapolated: float
+    k_end: int  # last buffered sample at or before t_target (-1: none): the trim after propagating
 
 
 class Filter:
@@ -258,6 +262,8 @@ class Filter:
         self.extrapolation_limit = float(extrapolation_limit)
         self.chi2_probability = chi2_probability
         self._need_after = STENCIL_AFTER[model]
+        self._need_before = STENCIL_BEFORE[model]
+        self._stencil_size = STENCIL_SIZE[model]
 
         self._state = state
         self._P = P
@@ -299,7 +305,7 @@ class Filter:
         :meth:`propagate_to` updates the array in place; ``filt.P.copy()`` keeps a snapshot.
         """
         v = self._P.view()
-        v.flags.writeable = False
+        v.setflags(write=False)
         return v
 
     @property
@@ -405,9 +411,12 @@ class Filter:
         self._ba[b1 : b1 + k] = u[:, 3:]
         self._b1 += k
 
-    def _trim(self) -> None:
-        t = self._times()
-        k = int(t.searchsorted(self._state.t, side="right")) - 1  # last sample <= filter time (the method: ~1 µs less than np.searchsorted)
+    def _trim(self, k: int | None = None) -> None:
+        """Drop the samples the stencil at the filter time no longer needs; ``k``: the last sample at
+        or before the filter time, when the caller knows it."""
+        if k is None:
+            t = self._times()
+            k = int(t.searchsorted(self._state.t, side="right")) - 1  # (the method: ~1 µs less than np.searchsorted)
         drop = k - (self.buffer_margin - 1)
         if drop > 0:
             self._b0 += drop
@@ -527,25 +536,25 @@ class Filter:
             before = float(t[0] - t_f)
             if before > lim:
                 raise CoverageError(
-                    f"IMU buffer covers [{t[0]!r}, {t[-1]!r}] s; its oldest sample is {before:.6g} s after "
+                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; its oldest sample is {before:.6g} s after "
                     f"the filter time {t_f!r} s (extrapolation limit {lim} s)"
                 )
             extrapolated += before
             i0 = 0
         else:
-            i0 = max(k - (STENCIL_BEFORE[self.propagator.sample_model] - 1), 0)
+            i0 = max(k - (self._need_before - 1), 0)
         m = int(t.searchsorted(t_target, side="left"))  # first sample >= t_target
         after = n - m
         short = False
         # Full stencil at the end, and (at the start of a stream, where the stencil is shifted
         # forward) at least as many samples as the interpolation uses.
-        i1 = max(m + self._need_after, i0 + STENCIL_SIZE[self.propagator.sample_model])
+        i1 = max(m + self._need_after, i0 + self._stencil_size)
         if i1 <= n:
             pass
         elif after >= 1:
             if strict and self.lookahead == "require" and lim == 0.0:
                 raise CoverageError(
-                    f"IMU buffer covers [{t[0]!r}, {t[-1]!r}] s; propagating to {t_target!r} s needs "
+                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; propagating to {t_target!r} s needs "
                     f"{i1 - m} sample(s) at or after it for the {self.propagator.sample_model} "
                     f"interpolation stencil, {after} buffered: feed more IMU first (can_propagate_to() "
                     "tells when), or construct the Filter with lookahead='allow'"
@@ -555,12 +564,13 @@ class Filter:
             beyond = float(t_target - t[-1])
             if beyond > lim:
                 raise CoverageError(
-                    f"IMU buffer covers [{t[0]!r}, {t[-1]!r}] s; cannot propagate to {t_target!r} s, "
+                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; cannot propagate to {t_target!r} s, "
                     f"{beyond:.6g} s beyond the newest sample (extrapolation limit {lim} s)"
                 )
             short, i1 = True, n
             extrapolated += beyond
-        return _Plan(i0, i1, short, extrapolated)
+        k_end = m if m < n and t[m] == t_target else m - 1
+        return _Plan(i0, i1, short, extrapolated, k_end)
 
     def can_propagate_to(self, t: float) -> bool:
         """Whether :meth:`propagate_to` ``(t)`` [s, IMU clock] would succeed with the current buffer."""
@@ -642,7 +652,7 @@ class Filter:
             c.extrapolations += 1
             c.extrapolated_time += plan.extrapolated
             logger.debug("held the IMU over %.6g s to reach t=%r s", plan.extrapolated, t)
-        self._trim()
+        self._trim(plan.k_end)
         return res
 
     def predict_pose(self, t: float) -> NominalState:

@@ -661,7 +661,7 @@ class Propagator:
                 where=f"after propagation to t={t_end!r} s", exact=True,
             )
         xs = out[mod.O_X:mod.O_X + 16]
-        xs.flags.writeable = False
+        xs.setflags(write=False)
         new_state = NominalState._packed(xs, t_end, biases_of=state)
         history = None
         if return_history:
@@ -828,7 +828,7 @@ class Propagator:
             if out[4]:
                 self._report_gaps(out[10:12], int(out[4]), 0)
             xs = out[self._call_mod.O_X:self._call_mod.O_X + 16]
-            xs.flags.writeable = False
+            xs.setflags(write=False)
             return NominalState._packed(xs, te)
         tau, U0, Um, U1, *_ = self._prepare(state.t, t_target, t, omega_m, accel_m, extrapolation_limit)
         q = np.array(state.q, dtype=float)
