@@ -277,7 +277,7 @@ def _step(q, v, p, bg, ba, u0, um, u1, dt, method, wG, rotating, gmode, gvec, gp
         q[i] = q[i] / n
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, inline="always")
 def _jac(q, p, bg, ba, u, gmode, gpar, C, M, CT, GR):
     """Varying blocks of F, G at one node: M = Cᵀ⌊(a−b_a)×⌋, CT = Cᵀ, GR = ∂g/∂p."""
     _rot(q, C)
@@ -849,7 +849,7 @@ def _bcomb(wsp, k, c0, c1, c2):
             wsp[k, i, j] = c0 * wsp[_B, i, j] - c1 * wsp[_U, i, j] + c2 * wsp[_V, i, j]
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, inline="always")
 def _local_discretize(w0, w1, w2, h, qc, wsp, ser, Qw):
     """Φ blocks into wsp and the upper triangle of Qd into Qw (16×16) for one (sub-)step h.
 
@@ -1064,7 +1064,7 @@ def _phi_rows(S, Dst, wsp, h, Q, addq):
         Dst[144 + j] = y
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, inline="always")
 def _local_update(Pw, T, Tt, Qw, wsp, acc, h):
     """Pw ← Φ Pwᵀ Φᵀ + Qx and the Φ_acc blocks ← Φ Φ_acc (Pw, T, Tt, Qw flat (256,), 16×16).
 
@@ -1165,7 +1165,7 @@ def _f_local(x, y, z, s, v0, v1, v2, w0, w1, w2, a0, a1, a2, g0, g1, g2):
     return dq0, dq1, dq2, dq3, dv0, dv1, dv2
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True, fastmath=_FM, inline="always")
 def _rk4_local(q, v, p, bg, ba, u0, um, u1, dt, gvec):
     """One rk4 step of the local frame in place (same stages and arithmetic as :func:`_step`)."""
     g0, g1, g2 = gvec[0], gvec[1], gvec[2]
