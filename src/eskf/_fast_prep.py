@@ -19,7 +19,7 @@ MODEL_IDS = {"cubic": 0, "linear": 1, "hold": 2}
 OK, NOT_FINITE, BACKWARDS, COVERAGE, BEFORE_STATE, EMPTY = 0, 1, 2, 3, 4, 5
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _last_at_or_before(tk, n, x):
     """Largest index j with ``tk[j] <= x`` (``-1`` if none), by bisection."""
     lo, hi = 0, n
@@ -32,7 +32,7 @@ def _last_at_or_before(tk, n, x):
     return lo - 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _interp(tk, uk, n, x, model, out):
     """Interpolate the kept samples (tk (n,), uk (n, 6)) at x (clamped), into out (6,)."""
     if n == 1:
@@ -46,7 +46,7 @@ def _interp(tk, uk, n, x, model, out):
     _interp_in(tk, uk, n, x, _last_at_or_before(tk, n, x), model, out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _interp_in(tk, uk, n, x, j, model, out):
     """:func:`_interp` for ``tk[0] <= x <= tk[n-1]`` with ``j`` the last index with ``tk[j] <= x``."""
     if j < 0:
