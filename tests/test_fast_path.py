@@ -586,3 +586,24 @@ def test_output_quaternion_has_the_canonical_sign(backend):
         for q in (r.state.q, q_pred):
             assert q[3] >= 0.0
             np.testing.assert_allclose(q, q_true, atol=1e-9)
+
+
+def test_call_cache_is_keyed_on_the_kernel_modules_too():
+    """numba keys a cache by its function's own file; eskf._fast_call compiles in the kernels of
+    eskf._fast and eskf._fast_prep, so its cache index must carry their stamps as well (an edit of
+    the kernel alone would otherwise reload the old kernel from the cache)."""
+    import pickle
+
+    from eskf import _fast_call
+
+    cache_file = getattr(getattr(_fast_call.propagate_call, "_cache", None), "_cache_file", None)
+    if cache_file is None or not hasattr(cache_file, "_source_stamp"):
+        pytest.skip("this numba's cache internals differ (the module leaves numba's behaviour as it is)")
+    own, callees = cache_file._source_stamp
+    assert callees == _fast_call._callee_stamp() and len(callees) == 2
+    frame, s0, P, t, w, a, t_end = _vio_inputs(0)
+    Propagator(frame, NOISE).propagate(s0, P, t, w, a, t_end=t_end)  # compiled or loaded: index on disk
+    with open(cache_file._index_path, "rb") as fh:
+        pickle.load(fh)  # numba's version
+        stamp, overloads = pickle.loads(fh.read())
+    assert stamp == (own, callees) and overloads

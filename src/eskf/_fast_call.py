@@ -272,3 +272,32 @@ def predict_call(t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, t0, t_end, lim, out)
     for i in range(3):
         out[O_X + 7 + i] = v[i]
         out[O_X + 13 + i] = p[i]
+
+
+def _callee_stamp() -> tuple:
+    """(mtime, size) of the modules whose compiled code this module's functions take in."""
+    import os
+
+    from . import _fast, _fast_prep
+
+    return tuple((os.stat(m.__file__).st_mtime, os.stat(m.__file__).st_size) for m in (_fast, _fast_prep))
+
+
+def _cache_follows_callees() -> None:
+    """Make the on-disk cache of this module's functions depend on eskf._fast and eskf._fast_prep.
+
+    numba keys a cached function by the stamp of its own source file only, and these functions
+    compile the kernels of those two modules into theirs: after an edit there (a ``git pull`` in
+    an editable install, a development change) numba would load the old kernel from the cache,
+    silently. Their stamps are joined to this file's in each dispatcher's cache index. This uses
+    numba's cache internals (``Dispatcher._cache._cache_file._source_stamp``, numba 0.60-0.68);
+    where they differ nothing is changed and numba's own behaviour stays.
+    """
+    stamp = _callee_stamp()
+    for disp in (_cholesky_ok, _write_P, _prepare, _pack, _unpack, propagate_call, finish_call, predict_call):
+        cache_file = getattr(getattr(disp, "_cache", None), "_cache_file", None)
+        if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+            cache_file._source_stamp = (cache_file._source_stamp, stamp)
+
+
+_cache_follows_callees()
