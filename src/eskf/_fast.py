@@ -14,7 +14,7 @@ pitfall). :func:`run_kernel` (plain Python, so each compiled path is compiled or
 first used) dispatches to one of two compiled loops:
 
 **Closed form, ``_run_local``** — non-rotating frame, constant gravity, ``phi="expm"``, isotropic
-gyro and gyro-bias densities (the defaults: about 0.5 µs per sample on the development
+gyro and gyro-bias densities (the defaults: about 0.4 µs per sample on the development
 machine, ~10× the generic loop). With ``A = −⌊w̄×⌋`` and ``J_k`` the k-fold integrals of ``e^{As}``
 (each ``c₀I + c₁A + c₂A²``, scalar coefficients from tabulated power series in ``−|w̄|²h²``, exact
 to rounding and free of the cancellation of ``h − sin(θ)/|w̄|``-type closed forms):
@@ -22,8 +22,10 @@ to rounding and free of the cancellation of ``h − sin(θ)/|w̄|``-type closed 
 Φpv = h I, Φpba = D h²/2``; ``Qd`` in closed form from ``∫ J_a J_bᵀ ds`` (a few Gram products of
 B, B⌊w̄×⌋ and D). Intervals with ``|w̄|Δt > 2`` are split into equal sub-steps of the same F̄.
 ``P`` is updated by two block-sparse row passes over a flat 16-column padded copy (one
-vectorised column loop per 3-row block) and a transpose; ``Φ_acc`` is kept as its non-trivial
-blocks (the product keeps Φ's pattern). See the
+vectorised column loop for the θ rows, one for the v and p rows) and a transpose; ``Φ_acc`` is kept
+as its non-trivial blocks (the product keeps Φ's pattern). The per-step functions are inlined into
+the step loop (``inline="always"``: a numba call passing eight or more arrays costs ~15% of a
+step). See the
 comment block above ``_series_tables`` for the derivation, and tests/test_fast_path.py for the
 checks against scipy's Van Loan and against the generic loop.
 

@@ -1,7 +1,7 @@
 """One compiled call per propagation: preparation, closed-form kernel, clones, health (numba).
 
 :meth:`eskf.propagator.Propagator.propagate` spends most of a short (VIO, ~10 samples) call in
-Python and numba argument handling, not in the kernel (~0.5 µs per sample). :func:`propagate_call`
+Python and numba argument handling, not in the kernel (~0.4 µs per sample). :func:`propagate_call`
 does the whole compiled part of a call in one dispatch (returning one array): validation and nodes
 (:func:`eskf._fast_prep.prepare_nodes`), the closed-form local kernel
 (:func:`eskf._fast._run_local`), ``Φ_acc``, the IMU block before and after (``Qd_acc`` is formed
