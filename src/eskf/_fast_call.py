@@ -16,8 +16,8 @@ loaded from the cache once, shared by both entry points).
 Packed arguments (built by the propagator):
 
 ``fpar`` (25,) float64
-    ``[unused (2), extrapolation limit, gap threshold (inf: none), diag(Qc) (12), omega_G (3),
-    gravity vector (3), gravity parameters (3)]``: the propagator's, shared by its calls.
+    ``[unused (3), gap threshold (inf: none), diag(Qc) (12), omega_G (3), gravity vector (3),
+    gravity parameters (3)]``: the propagator's, shared by its calls.
 ``t0, t_end, lim`` float
     The call's start and end times [s] and extrapolation limit [s] (scalars: no per-call copy of
     ``fpar``).
