@@ -371,6 +371,7 @@ def test_single_call_duplicates_and_errors():
                 prop.propagate(*args, **kw)
             msgs.append(str(info.value))
         assert msgs[0] == msgs[1], msgs
+        assert "np.float64" not in msgs[0], msgs  # stamps printed as numbers (numpy >= 2 reprs)
     for prop in (ref, fast):  # predict_pose raises the same
         with pytest.raises(TimestampError, match="earlier than sample 5"):
             prop.predict_pose(s0, tb, w, a, t_end)

@@ -176,6 +176,7 @@ def test_out_of_order_is_rejected_with_a_clear_error(prop, rec):
     with pytest.raises(TimestampError, match=r"older than the newest sample") as ei:
         filt.feed_imu(rec.t[[10, 11, 5, 12]], rec.omega_m[[10, 11, 5, 12]], rec.accel_m[[10, 11, 5, 12]])
     assert ei.value.index == 2
+    assert f"time stamp {float(rec.t[5])!r} s" in str(ei.value)  # a number, not numpy's np.float64(...)
     assert filt.buffer_size == 10 and filt.buffer_span[1] == rec.t[9]  # nothing of that call stored
     with pytest.raises(TimestampError, match="older than the newest"):
         filt.feed_imu(rec.t[3], rec.omega_m[3], rec.accel_m[3])
@@ -258,8 +259,9 @@ def test_uncovered_time_raises_and_lookahead(prop, rec):
         filt.propagate_to(0.01)
     filt.feed_imu(rec.t[:20], rec.omega_m[:20], rec.accel_m[:20])
     t_last = rec.t[19]
-    with pytest.raises(CoverageError, match=r"beyond the newest sample \(extrapolation limit 0.0 s\)"):
+    with pytest.raises(CoverageError, match=r"beyond the newest sample \(extrapolation limit 0.0 s\)") as ei:
         filt.propagate_to(t_last + 0.001)
+    assert f"covers [{float(rec.t[0])!r}, {float(t_last)!r}] s" in str(ei.value)
     # between the last two samples: covered, but the cubic stencil lacks its second sample after t
     t_mid = 0.5 * (rec.t[18] + rec.t[19])
     assert not filt.can_propagate_to(t_mid)

@@ -283,7 +283,7 @@ class Filter:
         span = self.buffer_span
         return (
             f"Filter(t={self.t!r}, clones={len(self._clones)}, buffer={self.buffer_size} samples"
-            + (f" [{span[0]!r}, {span[1]!r}] s" if span else "")
+            + (f" [{float(span[0])!r}, {float(span[1])!r}] s" if span else "")
             + f", time_offset={self.time_offset!r})"
         )
 
@@ -468,7 +468,7 @@ class Filter:
         bad = ~(np.isfinite(t) & np.all(np.isfinite(u), axis=1))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise TimestampError(f"IMU sample {i} of this call (t={t[i]!r}): non-finite time, rate or specific force", index=i)
+            raise TimestampError(f"IMU sample {i} of this call (t={float(t[i])!r}): non-finite time, rate or specific force", index=i)
         self._counters.received += n
 
         has_prev = self._b1 > self._b0
@@ -497,13 +497,13 @@ class Filter:
             i = int(np.flatnonzero(older | conflict)[0])
             if older[i]:
                 msg = (
-                    f"IMU sample {i} of this call: time stamp {t[i]!r} s is older than the newest sample "
-                    f"at {ref[i]!r} s (dt = {t[i] - ref[i]:.6g} s); samples must arrive in time order "
+                    f"IMU sample {i} of this call: time stamp {float(t[i])!r} s is older than the newest sample "
+                    f"at {float(ref[i])!r} s (dt = {t[i] - ref[i]:.6g} s); samples must arrive in time order "
                     "(or construct the Filter with out_of_order='drop')"
                 )
             else:
                 msg = (
-                    f"IMU sample {i} of this call: time stamp {t[i]!r} s equals the newest sample's but "
+                    f"IMU sample {i} of this call: time stamp {float(t[i])!r} s equals the newest sample's but "
                     "the values differ; nothing of this call was stored"
                 )
             raise TimestampError(msg, index=i)

@@ -248,13 +248,13 @@ def prepare_samples(t, omega_m, accel_m) -> PreparedSamples:
     bad = ~(np.isfinite(t) & np.all(np.isfinite(w), axis=1) & np.all(np.isfinite(a), axis=1))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise TimestampError(f"sample {i} (t={t[i]!r}): non-finite time, rate or specific force", index=i)
+        raise TimestampError(f"sample {i} (t={float(t[i])!r}): non-finite time, rate or specific force", index=i)
     dt = np.diff(t)
     back = np.flatnonzero(dt < 0.0)
     if back.size:
         i = int(back[0]) + 1
         raise TimestampError(
-            f"sample {i}: time stamp {t[i]!r} s is earlier than sample {i - 1} at {t[i - 1]!r} s "
+            f"sample {i}: time stamp {float(t[i])!r} s is earlier than sample {i - 1} at {float(t[i - 1])!r} s "
             f"(dt = {dt[i - 1]:.6g} s); IMU time stamps must increase",
             index=i,
         )
@@ -432,7 +432,7 @@ class Propagator:
         lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
         if t0 < t[0] - lim or t_end > t[-1] + lim:
             raise CoverageError(
-                f"IMU samples cover [{t[0]!r}, {t[-1]!r}] s but propagation needs [{t0!r}, {t_end!r}] s"
+                f"IMU samples cover [{float(t[0])!r}, {float(t[-1])!r}] s but propagation needs [{t0!r}, {t_end!r}] s"
                 + (f" (extrapolation limit {lim} s)" if lim else "")
             )
         inside = (t > t0) & (t < t_end)
@@ -461,7 +461,7 @@ class Propagator:
             return
         msg = (
             f"{n_gaps} IMU gap(s) longer than {self.gap_threshold} s; the longest is "
-            f"{tau[i + 1] - tau[i]:.6g} s from t={tau[i]!r} to t={tau[i + 1]!r} s"
+            f"{tau[i + 1] - tau[i]:.6g} s from t={float(tau[i])!r} to t={float(tau[i + 1])!r} s"
         )
         if self.gap_policy == "error":
             raise TimestampError(msg, index=None)

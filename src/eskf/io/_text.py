@@ -449,7 +449,7 @@ class DelimitedImuStream(ImuStream):
             if bad.any():
                 r, c = np.argwhere(bad)[0]
                 raise InputError(
-                    f"non-finite value {vals[r, c]!r}; expected a finite number",
+                    f"non-finite value {float(vals[r, c])!r}; expected a finite number",
                     file=self.path,
                     line=int(line[r]),
                     column=self.columns[1 + c] + 1,
