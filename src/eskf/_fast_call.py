@@ -275,12 +275,14 @@ def predict_call(t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, t0, t_end, lim, out)
 
 
 def _callee_stamp() -> tuple:
-    """(mtime, size) of the modules whose compiled code this module's functions take in."""
-    import os
+    """SHA-256 of the sources of the modules whose compiled code this module's functions take in
+    (a content hash, as numba's own stamp of this file: a touch alone does not recompile)."""
+    import hashlib
+    from pathlib import Path
 
     from . import _fast, _fast_prep
 
-    return tuple((os.stat(m.__file__).st_mtime, os.stat(m.__file__).st_size) for m in (_fast, _fast_prep))
+    return tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in (_fast, _fast_prep))
 
 
 def _cache_follows_callees() -> None:
@@ -294,8 +296,10 @@ def _cache_follows_callees() -> None:
     where they differ nothing is changed and numba's own behaviour stays.
     """
     stamp = _callee_stamp()
-    for disp in (_cholesky_ok, _write_P, _prepare, _pack, _unpack, propagate_call, finish_call, predict_call):
-        cache_file = getattr(getattr(disp, "_cache", None), "_cache_file", None)
+    for obj in list(globals().values()):  # every compiled function of this module
+        if getattr(getattr(obj, "py_func", None), "__module__", None) != __name__:
+            continue
+        cache_file = getattr(getattr(obj, "_cache", None), "_cache_file", None)
         if cache_file is not None and hasattr(cache_file, "_source_stamp"):
             cache_file._source_stamp = (cache_file._source_stamp, stamp)
 
