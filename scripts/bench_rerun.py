@@ -1,7 +1,14 @@
 """Time :func:`eskf.viz.rerun_logger.log_trajectory` on a synthetic 1-hour 200 Hz run.
 
 Usage: ``python scripts/bench_rerun.py [--samples N] [--full-P] [--truth | --truth-shifted]
-[--all] [--pose-rate-hz HZ|full ...] [--repeat R] [--dir DIR]``.
+[--all] [--pose-rate-hz HZ|full ...] [--repeat R] [--dir DIR]`` or
+``python scripts/bench_rerun.py --propagated [--repeat R] [--dir DIR]``.
+
+``--propagated`` is the comparison the logger is held to: a simulated 1-hour 200 Hz figure-eight
+(``simulate_imu``), propagated with ``Propagator.propagate(..., return_history="diag")`` (the
+defaults: compiled kernel), then exactly that history logged with ``log_trajectory``; the two
+alternate ``--repeat`` times and the line gives both medians, the ratio of the medians and the
+paired ratio (median over repeats of log / propagate of the same repeat).
 
 Each configuration writes an ``.rrd`` file (in a temporary directory, removed after each run so
 that page-cache growth does not slow later runs) ``--repeat`` times; with several configurations
@@ -63,6 +70,52 @@ def make_truth(data: dict, mode: str) -> dict | None:
     return {"t_ns": data["t_ns"] + shift, "q_IG": data["q_IG"], "p_G": data["p_G"] + 0.01}
 
 
+def propagated(repeat: int, tmpdir: str | None) -> None:
+    """Propagate a simulated hour, log its history; alternate, print medians and ratios."""
+    from eskf import FigureEightTrajectory, ImuNoise, LocalFrame, Propagator, simulate_imu
+
+    t0 = time.perf_counter()
+    import eskf.viz.rerun_logger as rl
+
+    rl._rr()
+    t_import = time.perf_counter() - t0
+    traj = FigureEightTrajectory()
+    rec = simulate_imu(traj, LocalFrame(), 200.0, 3600.0)
+    prop = Propagator(LocalFrame(), ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3))  # EuRoC
+    s0 = traj.state_at(0.0)
+    P0 = np.diag(np.r_[np.full(3, 1e-6), np.full(3, 1e-8), np.full(3, 1e-4), np.full(3, 1e-6),
+                       np.full(3, 1e-6)])  # fmt: skip
+    prop.propagate(s0, P0, rec.t[:20], rec.omega_m[:20], rec.accel_m[:20])  # compile / load
+    t_prop, t_log, cpu_py, cpu_rr = [], [], [], []
+    with tempfile.TemporaryDirectory(dir=tmpdir) as tmp:
+        path = os.path.join(tmp, "bench.rrd")
+        for _ in range(repeat):
+            t1 = time.perf_counter()
+            h = prop.propagate(s0, P0, rec.t, rec.omega_m, rec.accel_m, return_history="diag").history
+            t_prop.append(time.perf_counter() - t1)
+            t_ns = 1_403_636_579_763_555_584 + np.round(h.t * 1e9).astype(np.int64)
+            c_proc, c_thread = time.process_time(), time.thread_time()
+            t1 = time.perf_counter()
+            rl.log_trajectory(path, t_ns, h.q, h.p, h.v, h.bg, h.ba, P_diag=h.P_diag)
+            t_log.append(time.perf_counter() - t1)
+            cpu_py.append(time.thread_time() - c_thread)
+            cpu_rr.append(time.process_time() - c_proc - cpu_py[-1])
+            size = os.path.getsize(path)
+            os.remove(path)
+            del h
+    med = statistics.median
+    paired = med([lg / pr for lg, pr in zip(t_log, t_prop, strict=True)])
+    print(
+        f"1 h at 200 Hz ({len(rec.t)} samples), {repeat} alternating runs: propagate "
+        f"(return_history='diag') median {med(t_prop):.3f} s (min {min(t_prop):.3f}); "
+        f"log_trajectory of that history median {med(t_log):.3f} s (min {min(t_log):.3f}), "
+        f".rrd {size / 2**20:.1f} MiB; log / propagate {med(t_log) / med(t_prop):.2f} "
+        f"(paired {paired:.2f}); logging CPU python {med(cpu_py):.2f} s, "
+        f"rerun threads {med(cpu_rr):.2f} s"
+    )
+    print(f"(rerun import {t_import:.2f} s, not included)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=720_000)
@@ -86,9 +139,17 @@ def main() -> None:
         help="pose rate(s) of IMU time beyond the first full_rate_poses samples; 'full' = every "
         "pose (default: the logger's default)",
     )
+    ap.add_argument(
+        "--propagated",
+        action="store_true",
+        help="propagate a simulated hour and log that history, alternating (log / propagate)",
+    )
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dir", default=None, help="directory for the temporary .rrd files")
     args = ap.parse_args()
+    if args.propagated:
+        propagated(args.repeat, args.dir)
+        return
 
     t0 = time.perf_counter()
     import eskf.viz.rerun_logger as rl

@@ -17,6 +17,8 @@ from eskf.viz import rerun_logger as rl  # noqa: E402
 
 T0_NS = 1_403_636_579_763_555_584  # EuRoC-like stamp; with the odd offsets below not a float64
 F32 = dict(rtol=2e-6, atol=1e-6)  # rerun stores 3D data as float32
+# the plots: float64 results rounded once to float32 (relative error <= 2**-24)
+F32_ROUND = dict(rtol=6e-8, atol=0.0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -44,25 +46,45 @@ def _values(col) -> list[np.ndarray]:
     return rows
 
 
-def read_rrd(path) -> dict[str, dict]:
-    """``{entity: {"t": int64 (R,), column: [row values], ..., "static": {column: value}}}``.
+def _struct_rows(col) -> tuple[list[str], np.ndarray]:
+    """A list<struct> column with one struct per row: field names and the rows (R, k)."""
+    col = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+    flat = col.flatten()
+    assert len(flat) == len(col), "one struct per row"
+    names = [flat.type.field(j).name for j in range(flat.type.num_fields)]
+    rows = np.stack([flat.field(j).to_numpy(zero_copy_only=False) for j in range(len(names))], 1)
+    return names, rows
 
-    Temporal rows are merged over chunks and sorted by ``imu_time``.
+
+def read_rrd(path) -> dict[str, dict]:
+    """``{entity: {"t": int64 (R,), "cols": {column: [row values]}, "static": {column: value}}}``.
+
+    Temporal rows are merged over chunks and sorted by ``imu_time``. The plot components
+    (``eskf.State:*``, ``eskf.Error:*``: one float32 struct per row) are also keys of their
+    own: ``{"t", "cols": {"values": [row (k,)]}, "fields": names, "entity": path}``.
     """
     from rerun.chunk import RrdReader
 
     out: dict[str, dict] = {}
     for ch in RrdReader(str(path)).stream():
         rb = ch.to_record_batch()
-        ent = out.setdefault(ch.entity_path.lstrip("/"), {"t": [], "static": {}, "cols": {}})
+        entity = ch.entity_path.lstrip("/")
+        ent = out.setdefault(entity, {"t": [], "static": {}, "cols": {}})
         names = [n for n in rb.schema.names if n != "rerun.controls.RowId"]
         if "imu_time" in names:
             t = rb.column("imu_time").cast(pa.int64()).to_numpy()
-            ent["t"].append(t)
             for n in names:
                 if n in ("imu_time", "log_time", "log_tick"):
                     continue
+                if n.startswith(("eskf.State:", "eskf.Error:")):
+                    fields, rows = _struct_rows(rb.column(n))
+                    comp = out.setdefault(n, {"t": [], "cols": {"values": []}, "entity": entity})
+                    assert comp.setdefault("fields", fields) == fields
+                    comp["t"].append(t)
+                    comp["cols"]["values"].extend(rows)
+                    continue
                 ent["cols"].setdefault(n, []).extend(_values(rb.column(n)))
+            ent["t"].append(t)
         else:
             for n in names:
                 ent["static"][n] = _values(rb.column(n))[-1]
@@ -108,15 +130,24 @@ def make_run(n=40, seed=0, full=True):
 
 
 def check_band(ent, value, var, scale=1.0):
-    rows = stacked(ent, "Scalars:scalars")
+    """Rows ``[c, c + 3σ, c - 3σ]`` (or ``[+3σ, -3σ]`` without a value), float32 of the float64
+    results; with ``var`` None the bounds must be NaN."""
+    rows = stacked(ent, "values")
+    assert rows.dtype == np.float32
     k = 0
     if value is not None:
-        np.testing.assert_allclose(rows[:, 0:3], scale * value, rtol=1e-12, atol=1e-15)
+        assert ent["fields"] == ["x", "y", "z", "x_hi", "y_hi", "z_hi", "x_lo", "y_lo", "z_lo"]
+        np.testing.assert_allclose(rows[:, 0:3], scale * value, **F32_ROUND)
         k = 3
+    else:
+        assert ent["fields"] == ["x_hi", "y_hi", "z_hi", "x_lo", "y_lo", "z_lo"]
+    if var is None:
+        assert np.isnan(rows[:, k:]).all()
+        return
     s3 = 3.0 * scale * np.sqrt(var)
     center = 0.0 if value is None else scale * value
-    np.testing.assert_allclose(rows[:, k : k + 3], center + s3, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(rows[:, k + 3 : k + 6], center - s3, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(rows[:, k : k + 3], center + s3, **F32_ROUND)
+    np.testing.assert_allclose(rows[:, k + 3 : k + 6], center - s3, **F32_ROUND)
 
 
 def assert_ellipsoids_reproduce(half, quat, P_pp):
@@ -185,9 +216,14 @@ def test_log_trajectory_roundtrip_full_covariance(tmp_path):
         (rl.PLOT_ACCEL_BIAS, d["ba"], slice(9, 12)),
     ):
         np.testing.assert_array_equal(rec[entity]["t"], d["t_ns"])
+        assert rec[entity]["entity"] == rl.PLOT_STATE
         check_band(rec[entity], value, diag[:, sl])
-        assert len(rec[entity]["static"]["SeriesLines:names"]) == 9
     check_band(rec[rl.PLOT_ATTITUDE_SIGMA], None, diag[:, 0:3], scale=180 / np.pi)
+    # rounded once: exactly the float32 of the float64 results (the same float64 operations)
+    rows = stacked(rec[rl.PLOT_VELOCITY], "values")
+    s3 = np.sqrt(diag[:, 6:9]) * 3.0
+    want = np.concatenate([d["v"], d["v"] + s3, d["v"] - s3], axis=1).astype(np.float32)
+    np.testing.assert_array_equal(rows, want)
 
     cov = rec[rl.EST_COV]
     np.testing.assert_array_equal(cov["t"], d["t_ns"])
@@ -286,9 +322,11 @@ def test_log_trajectory_in_row_blocks(tmp_path, monkeypatch):
     )
     rec = read_rrd(path)
     diag = np.einsum("nii->ni", d["P"])
-    for entity in (rl.EST_POSE, rl.TRUTH_POSE, rl.PLOT_VELOCITY, rl.PLOT_ERR_POSITION):
+    for entity in (rl.EST_POSE, rl.TRUTH_POSE, rl.PLOT_STATE, rl.PLOT_ERROR):
         assert chunk_rows(path, entity) == [7, 7, 7, 7, 7, 5], entity
         np.testing.assert_array_equal(rec[entity]["t"], d["t_ns"])  # exact, in order
+    for comp in (rl.PLOT_VELOCITY, rl.PLOT_ATTITUDE_SIGMA, rl.PLOT_ERR_POSITION):
+        np.testing.assert_array_equal(rec[comp]["t"], d["t_ns"])
     np.testing.assert_allclose(stacked(rec[rl.EST_POSE], "Transform3D:translation"), d["p"], **F32)
     np.testing.assert_allclose(stacked(rec[rl.EST_POSE], "Transform3D:quaternion"), d["q"], **F32)
     check_band(rec[rl.PLOT_VELOCITY], d["v"], diag[:, 6:9])
@@ -297,9 +335,9 @@ def test_log_trajectory_in_row_blocks(tmp_path, monkeypatch):
     check_band(rec[rl.PLOT_ATTITUDE_SIGMA], None, diag[:, 0:3], scale=180 / np.pi)
     check_band(rec[rl.PLOT_ERR_POSITION], np.tile([0.0, 0.5, 0.0], (40, 1)), diag[:, 12:15])
     check_band(rec[rl.PLOT_ERR_VELOCITY], np.zeros((40, 3)), diag[:, 6:9])
-    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "Scalars:scalars")
+    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "values")
     np.testing.assert_allclose(ea[:, :3], 0.0, atol=1e-12)
-    np.testing.assert_allclose(ea[:, 3:6], 3 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=1e-12)
+    np.testing.assert_allclose(ea[:, 3:6], 3 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=1e-7)
 
 
 def test_attitude_error_and_slerp_in_blocks(monkeypatch):
@@ -322,8 +360,9 @@ def test_attitude_error_and_slerp_in_blocks(monkeypatch):
 
 
 def test_stored_types_match_rerun_archetypes(tmp_path):
-    # columns built directly as arrow arrays (scalars, stamps, path strips) must have exactly the
-    # types of rerun's own converters: the viewer rejects others (e.g. float32 Scalars)
+    # columns built directly as arrow arrays (stamps, path strips) must have exactly the types of
+    # rerun's own converters: the viewer rejects others (e.g. float32 in Scalars:scalars); the
+    # plots are custom components (float32 structs, one per row), plotted by component mapping
     import re
 
     import rerun as rr
@@ -344,9 +383,15 @@ def test_stored_types_match_rerun_archetypes(tmp_path):
 
     strips = rerun_type(rr.LineStrips3D.columns(strips=[d["p"][:2], d["p"][:3]]))
     assert types[(rl.EST_PATH, "LineStrips3D:strips")] == strips
-    for entity in (rl.PLOT_VELOCITY, rl.PLOT_ATTITUDE_SIGMA):
-        assert types[(entity, "Scalars:scalars")] == rerun_type(rr.Scalars.columns(scalars=[1.0]))
-    for entity in (rl.EST_POSE, rl.PLOT_VELOCITY, rl.EST_PATH, rl.EST_COV):
+    f32 = pa.float32()
+    value_struct = pa.struct([(f, f32) for f in ("x", "y", "z", "x_hi", "y_hi", "z_hi", "x_lo",
+                                                 "y_lo", "z_lo")])  # fmt: skip
+    for comp in (rl.PLOT_VELOCITY, rl.PLOT_GYRO_BIAS, rl.PLOT_ACCEL_BIAS):
+        assert types[(rl.PLOT_STATE, comp)] == pa.list_(value_struct)
+    sigma_struct = pa.struct([(f, f32) for f in ("x_hi", "y_hi", "z_hi", "x_lo", "y_lo", "z_lo")])
+    assert types[(rl.PLOT_STATE, rl.PLOT_ATTITUDE_SIGMA)] == pa.list_(sigma_struct)
+    assert not any(name.startswith("Scalars:") for _, name in types)
+    for entity in (rl.EST_POSE, rl.PLOT_STATE, rl.EST_PATH, rl.EST_COV):
         assert types[(entity, "imu_time")] == pa.duration("ns")
     # columns of rerun's converters copied into arrow memory keep their types
     pose = rr.Transform3D.columns(translation=d["p"][:2], quaternion=d["q"][:2])
@@ -359,6 +404,66 @@ def test_stored_types_match_rerun_archetypes(tmp_path):
         assert types[(rl.EST_COV, name)] == col.as_arrow_array().type, name
 
 
+def blueprint_series(path) -> dict[tuple[str, str], dict]:
+    """``{(entity, view name): {(component, selector): series name}}`` of the recording's layout."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    (bp,) = reader.blueprints()
+    names, maps, views = {}, {}, {}
+    for ch in reader.stream(store=bp):
+        rb = ch.to_record_batch()
+        path_ = ch.entity_path
+        cols = rb.schema.names
+        if "VisualizerInstruction:component_map" in cols:
+            (m,) = rb.column("VisualizerInstruction:component_map")[0].as_py()
+            assert m["target"] == "Scalars:scalars"
+            assert rb.column("VisualizerInstruction:visualizer_type")[0].as_py() == ["SeriesLines"]
+            maps[path_] = (m["source_component"], m["selector"])
+        if "SeriesLines:names" in cols:
+            names[path_] = rb.column("SeriesLines:names")[0].as_py()[0]
+        if "ViewBlueprint:display_name" in cols:
+            views[path_.split("/")[2]] = rb.column("ViewBlueprint:display_name")[0].as_py()[0]
+    out: dict[tuple[str, str], dict] = {}
+    for path_, key in maps.items():
+        view_id = path_.split("/")[2]
+        entity = path_.split("/overrides/")[1].split("/visualizers/")[0]
+        out.setdefault((entity, views[view_id]), {})[key] = names[path_]
+    return out
+
+
+@pytest.mark.parametrize("truth_v", [None, False, True])
+def test_blueprint_plots_every_logged_series(tmp_path, truth_v):
+    # the plots are seen only through the layout's component mappings: every field of every
+    # logged plot component is one named series of one view, and no series reads a missing field
+    d = make_run(n=12, seed=13)
+    truth = None
+    if truth_v is not None:
+        truth = {"t_ns": d["t_ns"], "q_IG": d["q"], "p_G": d["p"] + 0.1}
+        if truth_v:
+            truth["v_G"] = d["v"]
+    path = tmp_path / "bp.rrd"
+    rl.log_trajectory(path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], d["P"],
+                      truth=truth)  # fmt: skip
+    rec = read_rrd(path)
+    logged = {(rec[c]["entity"], c, "." + f) for c in rec if c.startswith("eskf.")
+              for f in rec[c]["fields"]}  # fmt: skip
+    series = blueprint_series(path)
+    mapped = {(entity, *key) for (entity, _), view in series.items() for key in view}
+    assert mapped == logged
+    n_views = 4 + (0 if truth is None else 2 + bool(truth_v))
+    assert len(series) == n_views  # one view per component
+    for (entity, title), view in series.items():
+        (comp,) = {c for c, _ in view}  # one component per view
+        assert entity == rec[comp]["entity"]
+        assert title.endswith("±3σ") or title == "attitude ±3σ [deg]", title
+        assert len(set(view.values())) == len(view)  # distinct series names
+    vel = series[(rl.PLOT_STATE, "velocity v_G [m/s] ±3σ")]
+    assert vel[(rl.PLOT_VELOCITY, ".x")] == "v_x"
+    assert vel[(rl.PLOT_VELOCITY, ".z_hi")] == "v_z +3σ"
+    assert vel[(rl.PLOT_VELOCITY, ".y_lo")] == "v_y -3σ"
+
+
 def test_negative_variance_gives_nan_bounds(tmp_path):
     d = make_run(n=10, seed=7)
     diag = np.einsum("nii->ni", d["P"])
@@ -367,11 +472,31 @@ def test_negative_variance_gives_nan_bounds(tmp_path):
     path = tmp_path / "neg.rrd"
     rl.log_trajectory(path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"], P_diag=diag)
     rec = read_rrd(path)
-    rows = stacked(rec[rl.PLOT_VELOCITY], "Scalars:scalars")
-    np.testing.assert_array_equal(rows[:, :3], d["v"])
+    rows = stacked(rec[rl.PLOT_VELOCITY], "values")
+    np.testing.assert_array_equal(rows[:, :3], d["v"].astype(np.float32))
     assert np.isnan(rows[3, [4, 7]]).all() and np.isfinite(np.delete(rows, [4, 7], 1)[3]).all()
     assert np.isfinite(np.delete(rows, 3, 0)).all()
     np.testing.assert_array_equal(rec[rl.EST_COV]["t"], np.delete(d["t_ns"], 5))
+
+
+def test_without_covariance_bounds_are_nan(tmp_path):
+    # no P: the values are logged, their bounds are NaN (no line), no attitude σ at all; the
+    # live logger does the same for samples logged without P
+    d = make_run(n=9, seed=14, full=False)
+    path = tmp_path / "nop.rrd"
+    rl.log_trajectory(path, d["t_ns"], d["q"], d["p"], d["v"], d["bg"], d["ba"])
+    rec = read_rrd(path)
+    check_band(rec[rl.PLOT_VELOCITY], d["v"], None)
+    check_band(rec[rl.PLOT_ACCEL_BIAS], d["ba"], None)
+    assert rl.PLOT_ATTITUDE_SIGMA not in rec
+    assert len(rec[rl.EST_COV]["t"]) == 0  # only the static style: no ellipsoid
+    live = tmp_path / "nop_live.rrd"
+    with rl.RerunLogger(path=live, flush_every=4) as log:
+        for k in range(9):
+            log.log_state(d["t_ns"][k], d["q"][k], d["p"][k], d["v"][k], d["bg"][k], d["ba"][k])
+    rec = read_rrd(live)
+    check_band(rec[rl.PLOT_GYRO_BIAS], d["bg"], None)
+    assert rl.PLOT_ATTITUDE_SIGMA not in rec
 
 
 def test_inputs_can_change_after_log_states(tmp_path):
@@ -460,19 +585,19 @@ def test_log_trajectory_truth_errors(tmp_path):
 
     ep = rec[rl.PLOT_ERR_POSITION]
     np.testing.assert_array_equal(ep["t"], t_est)  # every estimate is inside the truth span
-    rows = stacked(ep, "Scalars:scalars")
-    np.testing.assert_allclose(rows[:, :3], np.tile(dp, (n, 1)), atol=1e-9)
+    rows = stacked(ep, "values")
+    np.testing.assert_allclose(rows[:, :3], np.tile(dp, (n, 1)), rtol=1e-7, atol=1e-12)
     s3 = 3 * np.sqrt(diag[:, 12:15])
-    np.testing.assert_allclose(rows[:, 3:6], dp + s3, atol=1e-9)
-    np.testing.assert_allclose(rows[:, 6:9], dp - s3, atol=1e-9)
+    np.testing.assert_allclose(rows[:, 3:6], dp + s3, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(rows[:, 6:9], dp - s3, rtol=1e-7, atol=1e-12)
 
-    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "Scalars:scalars")
+    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "values")
     np.testing.assert_allclose(ea[:, :3], np.tile(np.degrees(dtheta), (n, 1)), atol=1e-7)
     np.testing.assert_allclose(
-        ea[:, 3:6] - ea[:, :3], 3 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=1e-9
+        ea[:, 3:6] - ea[:, :3], 3 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=1e-6
     )
-    ev = stacked(rec[rl.PLOT_ERR_VELOCITY], "Scalars:scalars")
-    np.testing.assert_allclose(ev[:, :3], np.tile(dv, (n, 1)), atol=1e-9)
+    ev = stacked(rec[rl.PLOT_ERR_VELOCITY], "values")
+    np.testing.assert_allclose(ev[:, :3], np.tile(dv, (n, 1)), rtol=1e-7, atol=1e-12)
 
     # estimates outside the truth's span get no error row
     path2 = tmp_path / "short.rrd"
@@ -519,7 +644,7 @@ def test_live_logger_roundtrip(tmp_path):
 
     diag = np.einsum("nii->ni", d["P"])
     vel = rec[rl.PLOT_VELOCITY]
-    rows = stacked(vel, "Scalars:scalars")[-20:]
+    rows = stacked(vel, "values")[-20:]
     np.testing.assert_allclose(rows[:, :3], d["v"][:20])
     np.testing.assert_allclose(rows[:, 3:6], d["v"][:20] + 3 * np.sqrt(diag[:20, 6:9]))
 
@@ -531,10 +656,12 @@ def test_live_logger_roundtrip(tmp_path):
 
     err = rec[rl.PLOT_ERR_POSITION]
     np.testing.assert_array_equal(err["t"], d["t_ns"][0:20:4])
-    rows = stacked(err, "Scalars:scalars")
+    rows = stacked(err, "values")
     np.testing.assert_allclose(rows[:, :3], np.tile([1.0, 0, 0], (5, 1)), atol=1e-12)
-    np.testing.assert_allclose(rows[:, 3:6] - rows[:, :3], 3 * np.sqrt(diag[0:20:4, 12:15]))
-    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "Scalars:scalars")
+    np.testing.assert_allclose(
+        rows[:, 3:6] - rows[:, :3], 3 * np.sqrt(diag[0:20:4, 12:15]), rtol=1e-6
+    )
+    ea = stacked(rec[rl.PLOT_ERR_ATTITUDE], "values")
     np.testing.assert_allclose(ea[:, :3], 0.0, atol=1e-6)
     np.testing.assert_array_equal(rec[rl.TRUTH_POSE]["t"], d["t_ns"][0:20:4])
 

@@ -33,21 +33,34 @@ entity                                content
                                       eigenvector matrix (axis-aligned if only the diagonal
                                       is known)
 ``world/truth/imu``, ``.../path/NNNN``  the same for the ground truth, if any (own stamps)
-``plots/velocity``                    ``v_G`` [m/s], ``v + 3σ``, ``v - 3σ``
-``plots/gyro_bias``                   ``b_g`` [rad/s], ``± 3σ`` around it
-``plots/accel_bias``                  ``b_a`` [m/s²], ``± 3σ`` around it
-``plots/attitude_sigma``              ``+3σ``, ``-3σ`` of δθ [deg]
-``plots/error/position``              truth ⊖ estimate, ``p - p̂`` [m], and ``±3σ``
-``plots/error/attitude``              δθ [deg] with ``q = exp_q(δθ) ⊗ q̂`` (JPL), and ``±3σ``
-``plots/error/velocity``              ``v - v̂`` [m/s] and ``±3σ`` (if the truth has ``v_G``)
+``plots/state``                       the state plots, one row per estimate, components
+                                      (``eskf.State:``) ``velocity`` ``v_G`` [m/s],
+                                      ``gyro_bias`` ``b_g`` [rad/s], ``accel_bias`` ``b_a``
+                                      [m/s²], each with ``± 3σ`` around it, and
+                                      ``attitude_sigma`` ``± 3σ`` of δθ [deg]
+``plots/error``                       with a truth, one row per estimate in its span,
+                                      components (``eskf.Error:``) ``position``
+                                      (truth ⊖ estimate, ``p - p̂`` [m]), ``attitude`` (δθ
+                                      [deg] with ``q = exp_q(δθ) ⊗ q̂``, JPL) and ``velocity``
+                                      (``v - v̂`` [m/s], if the truth has ``v_G``), ``± 3σ``
 ====================================  ==========================================================
 
-Each plot entity has one :class:`rerun.Scalars` row per sample holding
-``[value_x, value_y, value_z, value_x + 3σ_x, …, value_z - 3σ_z]`` (9 scalars; 6 for the
-attitude σ: ``[+3σ_xyz, -3σ_xyz]``), the series named and coloured by a static
-:class:`rerun.SeriesLines`. Scalars are float64 (exact; rerun 0.41 accepts nothing else for
-``Scalars``); rerun stores translations, quaternions and ellipsoid parameters as float32. A
-negative variance gives NaN bounds.
+A plot component holds one float32 struct per sample with the fields ``x, y, z`` (the value),
+``x_hi, y_hi, z_hi`` (value + 3σ) and ``x_lo, y_lo, z_lo`` (value - 3σ); the attitude σ has
+only the ``*_hi`` / ``*_lo`` fields (``±3σ`` around 0). Values and bounds are computed in
+float64 and rounded once to float32 (relative error ≤ 2⁻²⁴ ≈ 6e-8: a band narrower than
+~1e-6 of its value, e.g. σ_v < 3 µm/s at 10 m/s, shows float32 steps when zoomed in; the exact
+float64 numbers are in ``eskf propagate``'s TUM and covariance outputs). Without a covariance
+the bounds are NaN (no line) and there is no attitude σ; a negative variance gives NaN bounds.
+Rerun stores translations, quaternions and ellipsoid parameters as float32 too.
+
+The components are not rerun ``Scalars``: the viewer plots them through the layout
+(:func:`make_blueprint`, :func:`plot_views`), where each series is a ``SeriesLines``
+visualizer whose ``Scalars:scalars`` input is mapped to one field (rerun's component mappings,
+"plot any scalar"; the mapping API is marked experimental in rerun 0.41), with its name
+(``v_x``, ``v_x +3σ``, ...), colour and width. A layout of one's own must include those views
+(:func:`plot_views`); ``blueprint=False`` gives a recording whose plots the viewer does not
+show by itself.
 
 3D geometry is decimated, the time series never are. Pose transforms: after the first
 ``full_rate_poses`` samples of a stream, a sample gets a pose when it is the first of its
@@ -61,19 +74,23 @@ interval across calls (a trajectory logged block by block, as ``eskf propagate -
 
 Cost
 ----
-The plots are built with whole-column numpy operations into one buffer per entity and sent in
-blocks of ``_CHUNK_ROWS`` (16 384) rows, one rerun chunk each; the blocks of one set of stamps
-share their time column. rerun encodes chunks of that size fastest (8 k or 32 k rows: 5-15 %
-slower, one chunk per entity about 3x). Everything handed to rerun lives in arrow memory, not
-numpy memory (:func:`_arrow_empty`), so rerun's writer thread never waits for the GIL to free
-a chunk. An hour at 200 Hz (720 000 samples, ``P_diag``, no truth; ``scripts/bench_rerun.py``,
-2-core machine): ≈ 200 MiB, ≈ 0.36 s median, about 0.8x the propagation (0.42-0.45 s); with
-a ground truth ≈ 259 MiB, ≈ 0.6 s. The floor is rerun's file writer (arrow IPC, LZ4 -- always
-on in rerun 0.41's ``FileSink`` -- and the write): ≈ 0.34 s of CPU for this content even when
-fed prebuilt chunks, about 50 ns per row and entity plus ~1 ns per byte, i.e. set by the four
-complete float64 series (4 × 720 000 rows, 33 scalars a sample). The Python side (≈ 0.15-0.2 s
-of CPU) runs alongside it on the second core. Every pose at full rate would add 0.6 M rows
-(≈ +15 %).
+Per block of ``_CHUNK_ROWS`` (16 384) rows the plot columns are computed with whole-column
+numpy operations (one transposing pass over the covariance diagonals, contiguous float64 rows
+per field, one rounding to float32) straight into arrow buffers and sent as one rerun chunk per
+entity (all its components in one ``send_columns``); the blocks of one set of stamps share
+their time column. Everything handed to rerun lives in arrow memory, not numpy memory
+(:func:`_arrow_empty`), so rerun's writer thread never waits for the GIL to free a chunk.
+
+The layout is chosen for rerun's file writer (arrow IPC, LZ4 -- always on in rerun 0.41's
+``FileSink`` -- and the write), which is the floor: one entity for the four state plots (one
+row per sample instead of four), float32 instead of float64 (half the bytes), and a struct of
+contiguous fields instead of interleaved lists (LZ4 is slowest on the short repeats of
+interleaved rows, e.g. a constant bias beside its growing bounds; a constant field is one long
+match). Against the float64 ``Scalars`` entities of earlier versions: 0.49x the time, 0.6x the
+file. ``scripts/bench_rerun.py --propagated`` (2-core machine; the hour of a propagated
+figure-eight, 720 001 samples, ``P_diag``, no truth): logging ≈ 0.19 s median against
+≈ 0.39 s for the propagation that produced it (``return_history="diag"``), about 0.48x
+(paired 0.47x); ≈ 91 MiB. Every pose at full rate would add 0.6 M rows.
 
 Error-state order (``conventions.md`` §5): ``[δθ (0:3), b_g (3:6), v (6:9), b_a (9:12),
 p (12:15)]``; larger covariances (with clones after the IMU block) are cut to ``P[:15, :15]``.
@@ -94,6 +111,7 @@ __all__ = [
     "RerunLogger",
     "log_trajectory",
     "make_blueprint",
+    "plot_views",
     "covariance_ellipsoids",
 ]
 
@@ -112,13 +130,20 @@ EST_PATH = "world/estimate/path"
 EST_COV = "world/estimate/position_cov"
 TRUTH_POSE = "world/truth/imu"
 TRUTH_PATH = "world/truth/path"
-PLOT_VELOCITY = "plots/velocity"
-PLOT_GYRO_BIAS = "plots/gyro_bias"
-PLOT_ACCEL_BIAS = "plots/accel_bias"
-PLOT_ATTITUDE_SIGMA = "plots/attitude_sigma"
-PLOT_ERR_POSITION = "plots/error/position"
-PLOT_ERR_ATTITUDE = "plots/error/attitude"
-PLOT_ERR_VELOCITY = "plots/error/velocity"
+#: Entity of the state plots (one row per estimate) and its component archetype.
+PLOT_STATE = "plots/state"
+STATE_ARCHETYPE = "eskf.State"
+#: Entity of the error plots (one row per estimate inside the truth's span).
+PLOT_ERROR = "plots/error"
+ERROR_ARCHETYPE = "eskf.Error"
+#: Components (list<float32> per row) of :data:`PLOT_STATE` and :data:`PLOT_ERROR`.
+PLOT_VELOCITY = f"{STATE_ARCHETYPE}:velocity"
+PLOT_GYRO_BIAS = f"{STATE_ARCHETYPE}:gyro_bias"
+PLOT_ACCEL_BIAS = f"{STATE_ARCHETYPE}:accel_bias"
+PLOT_ATTITUDE_SIGMA = f"{STATE_ARCHETYPE}:attitude_sigma"
+PLOT_ERR_POSITION = f"{ERROR_ARCHETYPE}:position"
+PLOT_ERR_ATTITUDE = f"{ERROR_ARCHETYPE}:attitude"
+PLOT_ERR_VELOCITY = f"{ERROR_ARCHETYPE}:velocity"
 
 _THETA, _BG, _V, _BA, _P = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 _RAD2DEG = 180.0 / np.pi
@@ -127,6 +152,21 @@ _AXIS_RGB = np.array([[220, 50, 47], [40, 160, 60], [38, 110, 220]], dtype=np.ui
 _EST_RGB = (255, 140, 0)
 _TRUTH_RGB = (60, 200, 90)
 _COV_RGB = (255, 140, 0, 160)
+
+#: The plots: (entity, component, view title, series label, has a value column). The rows of a
+#: component are ``[value_xyz, value_xyz + 3σ, value_xyz - 3σ]`` (9), ``[value_xyz]`` (3)
+#: without a covariance, or ``[+3σ_xyz, -3σ_xyz]`` (6) without a value.
+_STATE_PLOTS = (
+    (PLOT_STATE, PLOT_VELOCITY, "velocity v_G [m/s] ±3σ", "v", True),
+    (PLOT_STATE, PLOT_ATTITUDE_SIGMA, "attitude ±3σ [deg]", "dtheta", False),
+    (PLOT_STATE, PLOT_GYRO_BIAS, "gyro bias b_g [rad/s] ±3σ", "bg", True),
+    (PLOT_STATE, PLOT_ACCEL_BIAS, "accel bias b_a [m/s²] ±3σ", "ba", True),
+)
+_ERROR_PLOTS = (
+    (PLOT_ERROR, PLOT_ERR_POSITION, "position error p - p̂ [m] ±3σ", "dp", True),
+    (PLOT_ERROR, PLOT_ERR_ATTITUDE, "attitude error δθ [deg] ±3σ", "dtheta", True),
+    (PLOT_ERROR, PLOT_ERR_VELOCITY, "velocity error v - v̂ [m/s] ±3σ", "dv", True),
+)
 
 
 def _rr() -> Any:
@@ -430,6 +470,60 @@ def _error_rows(
 # --------------------------------------------------------------------------------------------
 
 
+def _series_style(label: str, with_value: bool) -> list[tuple[str, str, list[int], float]]:
+    """``(field, name, RGBA, width)`` of each series of one plot component, in field order."""
+    fields = _FIELDS_VALUE if with_value else _FIELDS_SIGMA
+    tags = ([("", 255, 2.0)] if with_value else []) + [(" +3σ", 110, 1.0), (" -3σ", 110, 1.0)]
+    out = []
+    for i, (tag, alpha, width) in enumerate(tags):
+        for j, (ax, rgb) in enumerate(zip(_AXES, _AXIS_RGB, strict=True)):
+            out.append((fields[3 * i + j], f"{label}_{ax}{tag}", [*rgb.tolist(), alpha], width))
+    return out
+
+
+def plot_views(with_truth: bool = False, with_velocity_error: bool = False) -> list[Any]:
+    """The time-series views of the plots, for a layout of one's own (see :func:`make_blueprint`).
+
+    The plots are float32 struct components of :data:`PLOT_STATE` / :data:`PLOT_ERROR`, not
+    rerun ``Scalars``: each series is a ``SeriesLines`` visualizer whose ``Scalars:scalars``
+    input is mapped to one field of a component (rerun's component mappings, "plot any
+    scalar"), with its name, colour and width. A layout without these views shows no plots.
+
+    Parameters
+    ----------
+    with_truth : bool, optional
+        Also the position and attitude error views.
+    with_velocity_error : bool, optional
+        Also the velocity error view (the truth carries ``v_G``).
+
+    Returns
+    -------
+    list of rerun.blueprint.TimeSeriesView
+        State views (velocity, attitude σ, gyro bias, accel bias), then the error views.
+    """
+    import rerun.blueprint as rrb
+    from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
+
+    rr = _rr()
+    plots = list(_STATE_PLOTS)
+    if with_truth:
+        plots += [pl for pl in _ERROR_PLOTS if pl[1] != PLOT_ERR_VELOCITY or with_velocity_error]
+    views = []
+    for entity, component, title, label, with_value in plots:
+        series = []
+        for field, name, rgba, width in _series_style(label, with_value):
+            mapping = VisualizerComponentMapping(
+                target="Scalars:scalars",
+                source_kind=ComponentSourceKind.SourceComponent,
+                source_component=component,
+                selector=f".{field}",
+            )
+            lines = rr.SeriesLines(names=name, colors=[rgba], widths=width)
+            series.append(lines.visualizer(mappings=[mapping]))
+        views.append(rrb.TimeSeriesView(origin=entity, name=title, overrides={entity: series}))
+    return views
+
+
 def make_blueprint(with_truth: bool = False, with_velocity_error: bool = False) -> Any:
     """Default viewer layout: the 3D view on the left, time-series plots on the right.
 
@@ -446,24 +540,12 @@ def make_blueprint(with_truth: bool = False, with_velocity_error: bool = False) 
     """
     import rerun.blueprint as rrb
 
-    def ts(origin: str, name: str) -> Any:
-        return rrb.TimeSeriesView(origin=origin, name=name)
-
-    state_plots = rrb.Vertical(
-        ts(PLOT_VELOCITY, "velocity v_G [m/s] ±3σ"),
-        ts(PLOT_ATTITUDE_SIGMA, "attitude ±3σ [deg]"),
-        ts(PLOT_GYRO_BIAS, "gyro bias b_g [rad/s] ±3σ"),
-        ts(PLOT_ACCEL_BIAS, "accel bias b_a [m/s²] ±3σ"),
-        name="state",
-    )
+    views = plot_views(with_truth, with_velocity_error)
+    n_state = len(_STATE_PLOTS)
+    state_plots = rrb.Vertical(*views[:n_state], name="state")
     if with_truth:
-        err = [
-            ts(PLOT_ERR_POSITION, "position error p - p̂ [m] ±3σ"),
-            ts(PLOT_ERR_ATTITUDE, "attitude error δθ [deg] ±3σ"),
-        ]
-        if with_velocity_error:
-            err.append(ts(PLOT_ERR_VELOCITY, "velocity error v - v̂ [m/s] ±3σ"))
-        right: Any = rrb.Tabs(rrb.Vertical(*err, name="errors vs truth"), state_plots)
+        errors = rrb.Vertical(*views[n_state:], name="errors vs truth")
+        right: Any = rrb.Tabs(errors, state_plots)
     else:
         right = state_plots
     return rrb.Blueprint(
@@ -666,55 +748,31 @@ def _row_blocks(t_ns: np.ndarray) -> list[tuple[int, int, _TimeColumn]]:
     return blocks
 
 
-#: Three float64 as one 24-byte item: moving (m, 3) rows between row layouts becomes a 1-D
-#: copy (numpy's inner loop over 3 elements is what makes ``out[:, j] = x`` slow).
-_XYZ = np.dtype((np.void, 24))
+#: Struct fields of a plot component: the value and its ±3σ bounds (``hi = value + 3σ``,
+#: ``lo = value - 3σ``) per axis; a component without a value (the attitude σ) has the bounds
+#: around 0 only.
+_FIELDS_VALUE = ("x", "y", "z", "x_hi", "y_hi", "z_hi", "x_lo", "y_lo", "z_lo")
+_FIELDS_SIGMA = _FIELDS_VALUE[3:]
 
 
-def _packed(a: np.ndarray) -> np.ndarray:
-    """C-contiguous float64 (m, 3) (``a`` itself if it already is, e.g. a caller's array)."""
-    a = np.asarray(a, dtype=float)
-    if a.flags.c_contiguous:
-        return a
-    if a.strides[-1] == 8:  # rows of 3 contiguous values, e.g. diag[:, 6:9]
-        return np.ascontiguousarray(a.view(_XYZ)[:, 0]).view(np.float64).reshape(-1, 3)
-    return np.ascontiguousarray(a)
+def _band_columns(c: np.ndarray | None, s3: np.ndarray | None, out: np.ndarray) -> np.ndarray:
+    """Columns ``[c, c + s3, c - s3]`` (:data:`_FIELDS_VALUE`) into ``out`` (9, m), or
+    ``[+s3, -s3]`` (:data:`_FIELDS_SIGMA`) into ``out`` (6, m) without ``c``.
 
-
-def _band_rows(
-    value: np.ndarray | None,
-    var: np.ndarray | None,
-    scale: float,
-    out: np.ndarray | None = None,
-) -> np.ndarray:
-    """Rows ``[c, c + 3σ, c - 3σ]`` (m, 9) with ``c = scale · value``, ``σ = scale · sqrt(var)``.
-
-    Without ``value`` the rows are ``[+3σ, -3σ]`` (m, 6), without ``var`` just ``c`` (m, 3).
-    Whole-column numpy operations on contiguous (m, 3) arrays, placed into ``out`` (a
-    C-contiguous float64 (m, k) buffer, the arrow values, zero-copy; a new one if None), which
-    is returned. A negative variance gives NaN bounds.
+    ``c`` (the scaled value) and ``s3`` (3σ, scaled): C-contiguous float64 (3, m); ``s3`` None
+    gives NaN bounds. Computed in float64 and rounded once into ``out``'s dtype (float32 for
+    rerun), each row of ``out`` (a field) contiguous. Returns ``out``.
     """
-    c = None
-    if value is not None:
-        c = np.multiply(_packed(value), scale) if scale != 1.0 else _packed(value)
-    m = (c if c is not None else var).shape[0]
-    k = (0 if c is None else 3) + (0 if var is None else 6)
-    if out is None:
-        out = np.empty((m, k))
-    o = out.view(_XYZ)  # (m, k / 3) items of three float64
-    if var is None:
-        o[:, 0] = c.view(_XYZ)[:, 0]
-        return out
-    with np.errstate(invalid="ignore"):
-        s3 = np.sqrt(_packed(var))
-    s3 *= 3.0 * scale
-    if c is None:
-        o[:, 0] = s3.view(_XYZ)[:, 0]
-        o[:, 1] = np.negative(s3, out=s3).view(_XYZ)[:, 0]
+    if c is not None:
+        out[0:3] = c
+    if s3 is None:
+        out[-6:] = np.nan
+    elif c is None:
+        out[0:3] = s3
+        np.negative(s3, out=out[3:6], casting="unsafe")  # float64 -> float32: one rounding
     else:
-        o[:, 0] = c.view(_XYZ)[:, 0]
-        o[:, 1] = np.add(c, s3).view(_XYZ)[:, 0]
-        o[:, 2] = np.subtract(c, s3, out=s3).view(_XYZ)[:, 0]
+        np.add(c, s3, out=out[3:6], casting="unsafe")
+        np.subtract(c, s3, out=out[6:9], casting="unsafe")
     return out
 
 
@@ -866,7 +924,6 @@ class RerunLogger:
             "est": _StripBuilder(EST_PATH, _EST_RGB, self.chunk_points),
             "truth": _StripBuilder(TRUTH_PATH, _TRUTH_RGB, self.chunk_points),
         }
-        self._styled: set[str] = set()
         # live state
         self._buf: dict[str, list] = {"est": [], "truth": [], "err": []}
         self._buf_t0: int | None = None
@@ -1211,70 +1268,71 @@ class RerunLogger:
                 rows["v"] = np.array([r[7] for r in err]) - v_e
             self._emit_errors(rows, None if np.isnan(diag).all() else diag)
 
-    def _style(self, entity: str, label: str, with_value: bool, with_bounds: bool) -> None:
-        """Name and colour the series of a plot entity once (static ``SeriesLines``)."""
-        if entity in self._styled:
-            return
-        names, colors, widths = [], [], []
-        parts = ([("", 255, 2.0)] if with_value else []) + (
-            [(" +3σ", 110, 1.0), (" -3σ", 110, 1.0)] if with_bounds else []
-        )
-        for tag, alpha, width in parts:
-            for ax, rgb in zip(_AXES, _AXIS_RGB, strict=True):
-                names.append(f"{label}_{ax}{tag}")
-                colors.append([*rgb.tolist(), alpha])
-                widths.append(width)
-        self.rec.log(
-            entity,
-            _rr().SeriesLines(names=names, colors=np.array(colors, np.uint8), widths=widths),
-            static=True,
-        )
-        self._styled.add(entity)
-
-    def _band(
+    def _series(
         self,
         entity: str,
-        label: str,
         blocks: list[tuple[int, int, _TimeColumn]],
-        value: np.ndarray | None,
-        var: np.ndarray | None,
-        scale: float = 1.0,
+        diag: np.ndarray | None,
+        parts: list[tuple[str, np.ndarray | None, slice, float]],
     ) -> None:
-        """Log one entity with rows ``[value (3), value + 3σ (3), value - 3σ (3)]``.
+        """Log plot components of one entity: one float32 struct per sample and component.
 
-        ``value`` (N, 3) or None (then the bounds are ``±3σ`` around 0 and the rows have 6
-        scalars); ``var`` (N, 3) variances or None (then only the value). Everything is
-        multiplied by ``scale`` (e.g. rad → deg). A negative variance gives NaN bounds.
-        The rows are built and sent per block of :func:`_row_blocks` (one chunk each).
+        ``diag`` (N, 15) covariance diagonals or None; ``parts``: ``(component, value, sl,
+        scale)`` with ``value`` (N, 3) or None and ``sl`` the slice of ``diag`` with its
+        variances. A component with a value holds the fields :data:`_FIELDS_VALUE` (``x, y,
+        z`` = value, ``*_hi`` / ``*_lo`` = value ± 3σ, NaN without ``diag``); one without a
+        value the bounds around 0 (:data:`_FIELDS_SIGMA`; nothing without ``diag``).
+        Everything is multiplied by ``scale`` (e.g. rad → deg): ``c = scale · value``,
+        ``3σ = sqrt(var) · 3 scale``, in float64, rounded once to float32
+        (:func:`_band_columns`). A negative variance gives NaN bounds. All components of a
+        block of :func:`_row_blocks` go out in one ``send_columns`` (one chunk, one row per
+        sample); each field is a contiguous float32 column.
         """
-        rr = _rr()
         import pyarrow as pa
 
-        k = (0 if value is None else 3) + (0 if var is None else 6)
-        if k == 0:
-            return
-        self._style(entity, label, value is not None, var is not None)
-        descr = rr.Scalars.descriptor_scalars()
+        rr = _rr()
+        n = blocks[-1][1]
         m_max = max(b - a for a, b, _ in blocks)
-        offsets = _arrow_array(np.arange(0, m_max * k + 1, k), np.int32, pa.int32())
-        # one arrow buffer for all rows (one large allocation, in arrow memory: see
-        # _arrow_empty), filled and sent block by block as zero-copy slices
-        buf, rows_all = _arrow_empty(blocks[-1][1] * k, np.float64)
-        rows_all = rows_all.reshape(-1, k)
+        todo = []
+        for component, value, sl, scale in parts:
+            if value is None and diag is None:
+                continue
+            fields = _FIELDS_VALUE if value is not None else _FIELDS_SIGMA
+            # one arrow buffer per component, field-major (field j at [j n, (j + 1) n)), in
+            # arrow memory (see _arrow_empty), filled block by block, sent as zero-copy slices
+            buf, cols = _arrow_empty(len(fields) * n, np.float32)
+            archetype = component.split(":", 1)[0]
+            descr = rr.ComponentDescriptor(component, archetype=archetype)
+            todo.append((descr, fields, value, sl, scale, buf, cols.reshape(len(fields), n)))
+        if not todo:
+            return
+        # scratch, C-contiguous by field: σ of all 15 variances, one scaled value
+        sig = None if diag is None else np.empty((15, m_max))
+        val = np.empty((3, m_max))
+        f32 = pa.float32()
         for a, b, tcol in blocks:
-            _band_rows(
-                None if value is None else value[a:b],
-                None if var is None else var[a:b],
-                scale,
-                out=rows_all[a:b],
-            )
-            values = pa.Array.from_buffers(
-                pa.float64(), (b - a) * k, [None, buf.slice(8 * k * a, 8 * k * (b - a))]
-            )
-            # rows of k scalars: list<float64> with offsets every k values
-            column = _ArrowBatch(pa.ListArray.from_arrays(offsets[: b - a + 1], values), descr)
-            self.rec.send_columns(entity, indexes=[tcol], columns=[column])
-        del rows_all  # the numpy view; the buffer lives on in the sent chunks
+            m = b - a
+            if sig is not None:
+                with np.errstate(invalid="ignore"):  # negative variance: NaN
+                    np.sqrt(diag[a:b].T, out=sig[:, :m])  # one transposing pass over diag
+            columns = []
+            for descr, fields, value, sl, scale, buf, cols in todo:
+                c = None
+                if value is not None:
+                    c = np.multiply(value[a:b].T, scale, out=val[:, :m])
+                s3 = None
+                if sig is not None:
+                    s3 = sig[sl, :m]
+                    s3 *= 3.0 * scale  # each slice of sig belongs to one component
+                _band_columns(c, s3, out=cols[:, a:b])
+                arrays = [
+                    pa.Array.from_buffers(f32, m, [None, buf.slice(4 * (j * n + a), 4 * m)])
+                    for j in range(len(fields))
+                ]
+                struct = pa.StructArray.from_arrays(arrays, names=fields)
+                columns.append(_ArrowBatch(struct, descr))  # rerun: one struct per row
+            self.rec.send_columns(entity, indexes=[tcol], columns=columns)
+        del todo  # the numpy views; the buffers live on in the sent chunks
 
     def _emit_estimates(
         self,
@@ -1293,11 +1351,17 @@ class RerunLogger:
         rec = self.rec
         blocks = _row_blocks(t)
         self._emit_poses("est", EST_POSE, t, p, q, pidx, blocks)
-        self._band(PLOT_VELOCITY, "v", blocks, v, None if diag is None else diag[:, _V])
-        self._band(PLOT_GYRO_BIAS, "bg", blocks, g, None if diag is None else diag[:, _BG])
-        self._band(PLOT_ACCEL_BIAS, "ba", blocks, a, None if diag is None else diag[:, _BA])
-        if diag is not None:
-            self._band(PLOT_ATTITUDE_SIGMA, "dtheta", blocks, None, diag[:, _THETA], _RAD2DEG)
+        self._series(
+            PLOT_STATE,
+            blocks,
+            diag,
+            [
+                (PLOT_VELOCITY, v, _V, 1.0),
+                (PLOT_GYRO_BIAS, g, _BG, 1.0),
+                (PLOT_ACCEL_BIAS, a, _BA, 1.0),
+                (PLOT_ATTITUDE_SIGMA, None, _THETA, _RAD2DEG),
+            ],
+        )
         if gidx.size == 0:
             return
         tg = t[gidx]
@@ -1371,14 +1435,13 @@ class RerunLogger:
         if len(err["t_ns"]) == 0:
             return
         blocks = _row_blocks(err["t_ns"])
-
-        def var(sl: slice) -> np.ndarray | None:
-            return None if diag is None else diag[:, sl]
-
-        self._band(PLOT_ERR_POSITION, "dp", blocks, err["p"], var(_P))
-        self._band(PLOT_ERR_ATTITUDE, "dtheta", blocks, err["theta"], var(_THETA), _RAD2DEG)
+        parts = [
+            (PLOT_ERR_POSITION, err["p"], _P, 1.0),
+            (PLOT_ERR_ATTITUDE, err["theta"], _THETA, _RAD2DEG),
+        ]
         if "v" in err:
-            self._band(PLOT_ERR_VELOCITY, "dv", blocks, err["v"], var(_V))
+            parts.append((PLOT_ERR_VELOCITY, err["v"], _V, 1.0))
+        self._series(PLOT_ERROR, blocks, diag, parts)
 
 
 def _send_poses(
@@ -1435,7 +1498,7 @@ def log_trajectory(
     """Log a whole estimated trajectory (and optionally its ground truth) in batches.
 
     Every series uses ``send_columns`` (in blocks of rows, see the module notes), so an hour at
-    200 Hz (720 000 samples) takes about 0.36 s, most of it rerun's encoding of the file. Time
+    200 Hz (720 000 samples) takes about 0.2 s, half the time of propagating it. Time
     series are complete; the 3D path and the covariance ellipsoids are decimated to
     ``max_geometry_points`` evenly spaced samples; the pose transform is logged at every sample
     for the first ``full_rate_poses`` samples, then at ``pose_rate_hz`` of IMU time, and at the
