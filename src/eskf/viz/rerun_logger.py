@@ -1444,17 +1444,36 @@ class RerunLogger:
         self._series(PLOT_ERROR, blocks, diag, parts)
 
 
+def _fixed_size_rows(x: np.ndarray, k: int) -> Any:
+    """(m, k) rows as an arrow ``fixed_size_list<float32 not null>[k]`` array in arrow memory
+    (rerun's type of ``Translation3D`` and ``RotationQuat``; one instance per row)."""
+    import pyarrow as pa
+
+    m = x.shape[0]
+    buf, view = _arrow_empty(m * k, np.float32)
+    view.reshape(m, k)[...] = x
+    values = pa.Array.from_buffers(pa.float32(), m * k, [None, buf])
+    return pa.FixedSizeListArray.from_arrays(
+        values, type=pa.list_(pa.field("item", pa.float32(), nullable=False), k)
+    )
+
+
 def _send_poses(
     rec: Any, entity: str, blocks: list[tuple[int, int, _TimeColumn]], p: np.ndarray, q: np.ndarray
 ) -> None:
-    """Full-rate ``Transform3D`` (translation, quaternion xyzw), one chunk per row block."""
+    """``Transform3D`` (translation, quaternion xyzw as float32), one chunk per row block.
+
+    The columns are built directly in arrow memory (the types of rerun's own converters, see
+    the tests), without rerun's per-call conversion and a copy out of numpy memory.
+    """
     rr = _rr()
+    d_t, d_q = rr.Transform3D.descriptor_translation(), rr.Transform3D.descriptor_quaternion()
     for a, b, tcol in blocks:
-        rec.send_columns(
-            entity,
-            indexes=[tcol],
-            columns=_owned_columns(rr.Transform3D.columns(translation=p[a:b], quaternion=q[a:b])),
-        )
+        columns = [
+            _ArrowBatch(_fixed_size_rows(p[a:b], 3), d_t),
+            _ArrowBatch(_fixed_size_rows(q[a:b], 4), d_q),
+        ]
+        rec.send_columns(entity, indexes=[tcol], columns=columns)
 
 
 def _check_truth(truth: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
