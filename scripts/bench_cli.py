@@ -13,8 +13,14 @@ whose speed drifts). eskf's bytecode is compiled first (``compileall``, what pip
 regular install) when the environment disables writing it (``PYTHONDONTWRITEBYTECODE``, set on the
 development machine): otherwise every CLI start would compile eskf's modules from source.
 
-Usage: ``python scripts/bench_cli.py [--dir DIR] [--config configs/sim_figure8.yaml] [--repeat N]``.
-Prints a markdown table.
+With ``--rrd`` also (c) the same CLI command with ``--rrd x.rrd`` (a rerun recording written while
+propagating), in the same interleaved repeats: a second table gives its wall time, what ``--rrd``
+adds (paired: median over repeats of (c) - (b)) and its peak RSS. What it adds to the 1-minute run
+is mostly fixed (importing rerun-sdk); the 1-hour figure minus the 1-minute one is the cost of
+logging the hour.
+
+Usage: ``python scripts/bench_cli.py [--dir DIR] [--config configs/sim_figure8.yaml] [--repeat N]
+[--rrd]``. Prints markdown tables.
 """
 
 from __future__ import annotations
@@ -104,6 +110,7 @@ def main() -> int:
     ap.add_argument("--dir", default=os.environ.get("ESKF_BENCH_DIR", "/tmp/eskf_bench_cli"))
     ap.add_argument("--config", default=str(ROOT / "configs" / "sim_figure8.yaml"))
     ap.add_argument("--repeat", type=int, default=7, help="interleaved repeats (default 7)")
+    ap.add_argument("--rrd", action="store_true", help="also the CLI with --rrd (rerun recording)")
     a = ap.parse_args()
     d = Path(a.dir)
     d.mkdir(parents=True, exist_ok=True)
@@ -114,19 +121,29 @@ def main() -> int:
 
         compileall.compile_dir(Path(eskf.__file__).parent, quiet=1)
         print("eskf bytecode compiled (PYTHONDONTWRITEBYTECODE is set here; a regular install has it)")
-    rows = []
+    rows, rrd_rows = [], []
     for name, secs in (("1 min", 60), ("1 h", 3600)):
         rec = ensure(d, f"sim_{secs}s", secs, a.config)
         n = sum(1 for _ in open(rec / "imu0.csv", "rb")) - 1
         run_bare = bare_setup(a.config, rec)
         cmd = cli_cmd(a.config, rec, d)
+        cmd_rrd = [*cmd, "--rrd", str(d / "x.rrd")]
         cli_run(cmd)  # warm (numba cache, page cache)
-        B, W, R = [], [], []
-        for _ in range(a.repeat):  # interleaved: a load change hits both alike
+        if a.rrd:
+            cli_run(cmd_rrd)
+        B, W, R, WR, RR = [], [], [], [], []
+        for _ in range(a.repeat):  # interleaved: a load change hits all alike
             B.append(run_bare())
             w, r = cli_run(cmd)
             W.append(w)
             R.append(r)
+            if a.rrd:
+                w, r = cli_run(cmd_rrd)
+                WR.append(w)
+                RR.append(r)
+        if a.rrd:
+            adds = statistics.median(x - y for x, y in zip(WR, W, strict=True))
+            rrd_rows.append((name, statistics.median(W), statistics.median(WR), adds, max(RR)))
         paired = statistics.median(w / b for w, b in zip(W, B, strict=True))
         rows.append((name, n, (rec / "imu0.csv").stat().st_size / 1e6, statistics.median(B), statistics.median(W),
                      paired, max(R)))
@@ -135,6 +152,12 @@ def main() -> int:
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for name, n, mb, b, w, pr, r in rows:
         print(f"| {name} | {n} | {mb:.1f} | {b:.3f} | {w:.2f} | {w / b:.2f} | {pr:.2f} | {r:.0f} |")
+    if rrd_rows:
+        print()
+        print("| recording | CLI wall [s] | CLI --rrd wall [s] | --rrd adds, paired [s] | CLI --rrd peak RSS [MB] |")
+        print("|---|---:|---:|---:|---:|")
+        for name, w, wr, adds, r in rrd_rows:
+            print(f"| {name} | {w:.2f} | {wr:.2f} | {adds:.2f} | {r:.0f} |")
     return 0
 
 

@@ -193,6 +193,26 @@ def test_covariance_ellipsoids_rotation_right_handed():
     assert np.isnan(hn).all() and np.allclose(qn, [0, 0, 0, 1])
 
 
+def test_matrix_to_quaternion_matches_scipy():
+    # the ellipsoids' quaternions: every branch of Shepperd's method (w, x, y or z largest),
+    # rotations by ~180 degrees (trace near -1) and the identity, against scipy up to the sign
+    rng = np.random.default_rng(21)
+    R = Rotation.random(400, random_state=21)
+    axes = rng.standard_normal((40, 3))
+    near_pi = Rotation.from_rotvec(axes / np.linalg.norm(axes, axis=1, keepdims=True)
+                                   * (np.pi - 10.0 ** rng.uniform(-12, -2, (40, 1))))  # fmt: skip
+    special = Rotation.from_rotvec([[np.pi, 0, 0], [0, np.pi, 0], [0, 0, np.pi], [0, 0, 0]])
+    rots = Rotation.concatenate([R, near_pi, special])
+    got = rl._matrix_to_quat_xyzw(rots.as_matrix())
+    want = rots.as_quat()
+    want *= np.sign(np.sum(got * want, axis=1))[:, None]
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert (got[:, 3] >= 0).all()
+    np.testing.assert_allclose(Rotation.from_quat(got).as_matrix(), rots.as_matrix(), atol=1e-12)
+    k = np.argmax(np.abs(want), axis=1)
+    assert set(k.tolist()) == {0, 1, 2, 3}  # all four branches taken
+
+
 def test_log_trajectory_roundtrip_full_covariance(tmp_path):
     d = make_run()
     path = tmp_path / "run.rrd"

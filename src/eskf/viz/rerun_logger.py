@@ -206,8 +206,6 @@ def covariance_ellipsoids(P_pp, n_sigma: float = 3.0) -> tuple[np.ndarray, np.nd
         Hamilton quaternion (x, y, z, w) of ``V``: rotates the ellipsoid's local (axis-aligned)
         frame into the world frame, as :class:`rerun.Ellipsoids3D` expects.
     """
-    from scipy.spatial.transform import Rotation
-
     P = np.asarray(P_pp, dtype=float)
     single = P.ndim == 2
     if P.shape[-2:] != (3, 3) or P.ndim not in (2, 3):
@@ -223,10 +221,42 @@ def covariance_ellipsoids(P_pp, n_sigma: float = 3.0) -> tuple[np.ndarray, np.nd
     flip = np.linalg.det(V) < 0.0
     V[flip, :, 2] *= -1.0
     half = n_sigma * np.sqrt(np.clip(w, 0.0, None))
-    quat = Rotation.from_matrix(V).as_quat()
+    quat = _matrix_to_quat_xyzw(V)
     if single:
         return half[0], quat[0]
     return half, quat
+
+
+def _matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Hamilton quaternions (x, y, z, w), ``w >= 0``, of rotation matrices ``R`` (M, 3, 3).
+
+    Shepperd's method: each quaternion from the largest of ``w², x², y², z²`` (via the trace
+    and the diagonal), so no division by a small number. The same rotation as scipy's
+    ``Rotation.from_matrix(R).as_quat()`` (the tests compare them); written here so that the
+    recording path does not import ``scipy.spatial`` and with it ``scipy.linalg`` and its BLAS
+    (~0.17 s and a second OpenBLAS thread pool in ``eskf propagate --rrd``).
+    """
+    R = np.asarray(R, dtype=float)
+    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    # 4·(w², x², y², z²) - 1 ... as the four candidates; the largest picks the branch
+    cand = np.stack([r00 + r11 + r22, r00 - r11 - r22, -r00 + r11 - r22, -r00 - r11 + r22], 1)
+    k = np.argmax(cand, axis=1)
+    s = 2.0 * np.sqrt(np.maximum(1.0 + np.take_along_axis(cand, k[:, None], 1)[:, 0], 0.0))
+    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    a01, a02, a12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    q = np.empty((R.shape[0], 4))
+    with np.errstate(divide="ignore", invalid="ignore"):  # s > 0 in the branch that is taken
+        branches = (
+            np.stack([d21 / s, d02 / s, d10 / s, 0.25 * s], 1),  # w largest
+            np.stack([0.25 * s, a01 / s, a02 / s, d21 / s], 1),  # x largest
+            np.stack([a01 / s, 0.25 * s, a12 / s, d02 / s], 1),  # y largest
+            np.stack([a02 / s, a12 / s, 0.25 * s, d10 / s], 1),  # z largest
+        )
+    for i, b in enumerate(branches):
+        q[k == i] = b[k == i]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 3] < 0] *= -1.0
+    return q
 
 
 def _sigma(var: np.ndarray) -> np.ndarray:
