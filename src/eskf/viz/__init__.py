@@ -10,13 +10,19 @@ RerunLogger
     Live logger a VIO pipeline calls sample by sample (buffered, batched internally).
 log_trajectory
     Batched logging of a whole trajectory with ``send_columns``.
+make_blueprint
+    The default viewer layout (3D view and the plots).
+plot_views
+    The plot views alone, for a layout of one's own (the plots need their component mappings).
+covariance_ellipsoids
+    n-σ ellipsoids (half-sizes, quaternions) of 3×3 position covariances.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["RerunLogger", "log_trajectory", "make_blueprint", "covariance_ellipsoids"]
+__all__ = ["RerunLogger", "log_trajectory", "make_blueprint", "plot_views", "covariance_ellipsoids"]
 
 
 def __getattr__(name: str) -> Any:

@@ -86,11 +86,14 @@ The layout is chosen for rerun's file writer (arrow IPC, LZ4 -- always on in rer
 row per sample instead of four), float32 instead of float64 (half the bytes), and a struct of
 contiguous fields instead of interleaved lists (LZ4 is slowest on the short repeats of
 interleaved rows, e.g. a constant bias beside its growing bounds; a constant field is one long
-match). Against the float64 ``Scalars`` entities of earlier versions: 0.49x the time, 0.6x the
-file. ``scripts/bench_rerun.py --propagated`` (2-core machine; the hour of a propagated
-figure-eight, 720 001 samples, ``P_diag``, no truth): logging ≈ 0.19 s median against
-≈ 0.39 s for the propagation that produced it (``return_history="diag"``), about 0.48x
-(paired 0.47x); ≈ 91 MiB. Every pose at full rate would add 0.6 M rows.
+match). ``scripts/bench_rerun.py --propagated`` (2-core machine; the hour of a propagated
+figure-eight, 720 001 samples, ``P_diag``, no truth): logging ≈ 0.17-0.22 s median against
+≈ 0.37-0.42 s for the propagation that produced it (``return_history="diag"``), 0.47-0.53x
+(paired 0.46-0.52x), 91 MiB; the float64 ``Scalars`` entities of earlier versions took 0.97x
+and 151 MiB. CPU: ≈ 0.12 s in the calling thread, ≈ 0.14-0.18 s in rerun's writer thread (LZ4
+and the IPC copies of ≈ 125 MB of rows, the floor). A truth adds its poses, the interpolation
+(slerp) and the error plots (≈ +0.1 s at the estimate stamps, ≈ +0.3 s half a sample off);
+every pose at full rate would add 0.6 M rows.
 
 Error-state order (``conventions.md`` §5): ``[δθ (0:3), b_g (3:6), v (6:9), b_a (9:12),
 p (12:15)]``; larger covariances (with clones after the IMU block) are cut to ``P[:15, :15]``.
