@@ -139,7 +139,8 @@ STATE_ARCHETYPE = "eskf.State"
 #: Entity of the error plots (one row per estimate inside the truth's span).
 PLOT_ERROR = "plots/error"
 ERROR_ARCHETYPE = "eskf.Error"
-#: Components (list<float32> per row) of :data:`PLOT_STATE` and :data:`PLOT_ERROR`.
+#: Components (one float32 struct per row, fields :data:`_FIELDS_VALUE` or
+#: :data:`_FIELDS_SIGMA`) of :data:`PLOT_STATE` and :data:`PLOT_ERROR`.
 PLOT_VELOCITY = f"{STATE_ARCHETYPE}:velocity"
 PLOT_GYRO_BIAS = f"{STATE_ARCHETYPE}:gyro_bias"
 PLOT_ACCEL_BIAS = f"{STATE_ARCHETYPE}:accel_bias"
@@ -156,9 +157,9 @@ _EST_RGB = (255, 140, 0)
 _TRUTH_RGB = (60, 200, 90)
 _COV_RGB = (255, 140, 0, 160)
 
-#: The plots: (entity, component, view title, series label, has a value column). The rows of a
-#: component are ``[value_xyz, value_xyz + 3σ, value_xyz - 3σ]`` (9), ``[value_xyz]`` (3)
-#: without a covariance, or ``[+3σ_xyz, -3σ_xyz]`` (6) without a value.
+#: The plots: (entity, component, view title, series label, has a value). A component with a
+#: value has the fields ``value_xyz, (value + 3σ)_xyz, (value - 3σ)_xyz`` (NaN bounds without a
+#: covariance), one without (the attitude σ) ``(+3σ)_xyz, (-3σ)_xyz``; one view each.
 _STATE_PLOTS = (
     (PLOT_STATE, PLOT_VELOCITY, "velocity v_G [m/s] ±3σ", "v", True),
     (PLOT_STATE, PLOT_ATTITUDE_SIGMA, "attitude ±3σ [deg]", "dtheta", False),
