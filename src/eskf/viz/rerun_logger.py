@@ -416,29 +416,30 @@ def _attitude_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
 def _slerp(xp: np.ndarray, qp: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Spherical linear interpolation of unit quaternions ``qp`` (K, 4) given at sorted ``xp``.
 
-    Long ``x`` is processed in blocks of :data:`_CHUNK_ROWS` (see :func:`_attitude_error`).
+    The keys are normalised once; long ``x`` is processed in blocks of :data:`_CHUNK_ROWS`
+    (see :func:`_attitude_error`). Between nearly equal keys (angle < 1e-9) the interpolation
+    is linear (then normalised).
     """
-    if x.shape[0] > _CHUNK_ROWS:
-        out = np.empty((x.shape[0], 4))
-        for a in range(0, x.shape[0], _CHUNK_ROWS):
-            out[a : a + _CHUNK_ROWS] = _slerp(xp, qp, x[a : a + _CHUNK_ROWS])
-        return out
-    i = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, len(xp) - 2)
-    x0, x1 = xp[i], xp[i + 1]
-    u = ((x - x0) / (x1 - x0))[:, None]
-    q0 = _normalize(qp[i])
-    q1 = _normalize(qp[i + 1])
-    dot = np.sum(q0 * q1, axis=1)
-    q1 = np.where((dot < 0)[:, None], -q1, q1)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))[:, None]
-    sin_t = np.sin(theta)
-    lin = sin_t[:, 0] < 1e-9
-    w0 = np.where(
-        lin[:, None], 1.0 - u, np.sin((1.0 - u) * theta) / np.where(lin[:, None], 1.0, sin_t)
-    )
-    w1 = np.where(lin[:, None], u, np.sin(u * theta) / np.where(lin[:, None], 1.0, sin_t))
-    return _normalize(w0 * q0 + w1 * q1)
+    qn = _normalize(np.asarray(qp, dtype=float))
+    out = np.empty((x.shape[0], 4))
+    for a in range(0, x.shape[0], _CHUNK_ROWS):
+        xb = x[a : a + _CHUNK_ROWS]
+        i = np.clip(np.searchsorted(xp, xb, side="right") - 1, 0, len(xp) - 2)
+        x0 = xp[i]
+        u = (xb - x0) / (xp[i + 1] - x0)
+        q0, q1 = qn[i], qn[i + 1]
+        dot = np.einsum("ij,ij->i", q0, q1)
+        q1[dot < 0] *= -1.0  # the shorter arc (q1 is a gathered copy)
+        theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
+        sin_t = np.sin(theta)
+        lin = sin_t < 1e-9
+        inv = 1.0 / np.where(lin, 1.0, sin_t)
+        w0 = np.where(lin, 1.0 - u, np.sin((1.0 - u) * theta) * inv)
+        w1 = np.where(lin, u, np.sin(u * theta) * inv)
+        blk = out[a : a + _CHUNK_ROWS]
+        np.multiply(q0, w0[:, None], out=blk)
+        blk += q1 * w1[:, None]
+    return _normalize(out)
 
 
 def _interpolate_truth(
