@@ -87,10 +87,10 @@ row per sample instead of four), float32 instead of float64 (half the bytes), an
 contiguous fields instead of interleaved lists (LZ4 is slowest on the short repeats of
 interleaved rows, e.g. a constant bias beside its growing bounds; a constant field is one long
 match). ``scripts/bench_rerun.py --propagated`` (2-core machine; the hour of a propagated
-figure-eight, 720 001 samples, ``P_diag``, no truth): logging ≈ 0.17-0.22 s median against
-≈ 0.37-0.42 s for the propagation that produced it (``return_history="diag"``), 0.47-0.53x
-(paired 0.46-0.52x), 91 MiB; the float64 ``Scalars`` entities of earlier versions took 0.97x
-and 151 MiB. CPU: ≈ 0.12 s in the calling thread, ≈ 0.14-0.18 s in rerun's writer thread (LZ4
+figure-eight, 720 001 samples, ``P_diag``, no truth): logging ≈ 0.17-0.23 s median against
+≈ 0.37-0.43 s for the propagation that produced it (``return_history="diag"``), 0.44-0.54x
+(paired 0.45-0.54x), 91 MiB; the float64 ``Scalars`` entities of earlier versions took 0.97x
+and 151 MiB. CPU: ≈ 0.11-0.17 s in the calling thread, ≈ 0.14-0.17 s in rerun's writer (LZ4
 and the IPC copies of ≈ 125 MB of rows, the floor). A truth adds its poses, the interpolation
 (slerp) and the error plots (≈ +0.1 s at the estimate stamps, ≈ +0.3 s half a sample off);
 every pose at full rate would add 0.6 M rows.
