@@ -1228,9 +1228,13 @@ class RerunLogger:
             return
         mask, q_t, p_t, v_t = _interpolate_truth(t, tt, tq, tp, tv)
         diag = None if P_diag is None else np.asarray(P_diag, dtype=float)
-        if not mask.all():  # estimates outside the truth's span (no copies otherwise)
-            t, q, p, v = t[mask], q[mask], p[mask], v[mask]
-            diag = None if diag is None else diag[mask]
+        if not mask.all():  # estimates outside the truth's span
+            inside = np.flatnonzero(mask)
+            sel: Any = mask
+            if inside.size and inside[-1] - inside[0] + 1 == inside.size:
+                sel = slice(inside[0], inside[-1] + 1)  # one run (sorted stamps): views, no copies
+            t, q, p, v = t[sel], q[sel], p[sel], v[sel]
+            diag = None if diag is None else diag[sel]
         self._emit_errors(_error_rows(t, q, p, v, q_t, p_t, v_t), diag)
 
     # ---------------------------------------------------------------- internals
