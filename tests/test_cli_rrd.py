@@ -1,6 +1,6 @@
 """`eskf propagate --rrd` end to end: the recording read back holds the TUM output's poses
-(Hamilton body-to-world xyzw = the JPL q_IG numbers), exact nanosecond stamps and 3σ ellipsoids
-of the propagated P_pp (issue: rerun logger, CLI path)."""
+(Hamilton body-to-world xyzw = the JPL q_IG numbers), exact nanosecond stamps, 3σ ellipsoids
+of the propagated P_pp and ±3σ bounds of the covariance output (issue: rerun logger, CLI path)."""
 
 from pathlib import Path
 
@@ -47,6 +47,28 @@ def test_cli_recording_matches_tum_and_covariance(tmp_path):
         np.testing.assert_allclose(np.sort(h), np.sort(want), rtol=1e-5)  # float32 storage
         R = Rotation.from_quat(qe.astype(float)).as_matrix()  # ellipsoid axes in the world frame
         np.testing.assert_allclose(R @ np.diag((h.astype(float) / 3.0) ** 2) @ R.T, P_pp, rtol=0, atol=1e-4 * np.abs(P_pp).max())
+    # the time series: one row per output row, bounds = 3σ of the covariance output (float32)
+    diag = np.einsum("kii->ki", npz["P"])
+    att = rec["eskf.State:attitude_sigma"]
+    np.testing.assert_array_equal(att["t"], npz["t_ns"])
+    a = stacked(att, "values")
+    np.testing.assert_allclose(a[:, :3], 3.0 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=6e-8)
+    np.testing.assert_allclose(a[:, 3:], -3.0 * np.degrees(np.sqrt(diag[:, 0:3])), rtol=6e-8)
+    for comp, sl in (("eskf.State:velocity", slice(6, 9)), ("eskf.State:gyro_bias", slice(3, 6)),
+                     ("eskf.State:accel_bias", slice(9, 12))):  # fmt: skip
+        band = stacked(rec[comp], "values").astype(float)
+        np.testing.assert_array_equal(rec[comp]["t"], npz["t_ns"])
+        s3 = 3.0 * np.sqrt(diag[:, sl])
+        tol = 1.2e-7 * (np.abs(band[:, :3]) + s3)  # two float32 roundings
+        assert (np.abs(band[:, 3:6] - band[:, :3] - s3) <= tol).all(), comp
+        assert (np.abs(band[:, :3] - band[:, 6:9] - s3) <= tol).all(), comp
+    # the --init file is the truth of the recording: errors with the position bounds of P
+    err = rec["eskf.Error:position"]
+    assert set(err["t"]) <= set(npz["t_ns"]) and len(err["t"]) > 0.9 * len(npz["t_ns"])
+    e = stacked(err, "values").astype(float)
+    k = np.searchsorted(npz["t_ns"], err["t"])
+    s3 = 3.0 * np.sqrt(diag[k, 12:15])
+    assert (np.abs(e[:, 3:6] - e[:, :3] - s3) <= 1.2e-7 * (np.abs(e[:, :3]) + s3)).all()
     # the recording is written block by block: 3D geometry at 5 Hz of IMU time (one per 0.2 s bucket)
     assert np.array_equal(np.unique(ell["t"] // 200_000_000), ell["t"] // 200_000_000)
     # with only the diagonal in the NPZ the CLI asks the propagation for the position blocks:
