@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -156,8 +158,80 @@ def _threads(workers: int | None, B: int) -> int:
     return max(1, min(int(workers), B))
 
 
+_MODES = ("auto", "threads", "prange")
+# ``mode="auto"`` runs the prange kernel only while it holds this lock, so at most one parallel
+# region of this module runs at a time in the process (numba's workqueue layer aborts the process
+# when two threads enter one at once), and never in a fork child of a process whose OpenMP layer
+# has started (GNU OpenMP aborts there). Otherwise it runs the thread chunks, safe everywhere.
+_PRANGE_LOCK = threading.Lock()
+_PRANGE_MIN_RUNS_PER_THREAD = 4  # below this the region's start-up outweighs the work it spreads
+_prange_forbidden = False
+
+
+def _after_fork_in_child() -> None:
+    global _prange_forbidden, _PRANGE_LOCK
+    parallel = sys.modules.get("numba.np.ufunc.parallel")
+    if parallel is not None and getattr(parallel, "_is_initialized", False) \
+            and getattr(parallel, "_threading_layer", None) not in ("workqueue", "tbb"):
+        _prange_forbidden = True
+    _PRANGE_LOCK = threading.Lock()  # a thread of the parent may have held it at the fork
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def _run_prange(kernel, n_thr: int, args) -> None:
+    """One ``parallel=True`` call on ``n_thr`` of numba's threads (the caller's setting restored)."""
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(n_thr, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        kernel(*args)
+    finally:
+        numba.set_num_threads(before)
+
+
+def _run_thread_chunks(kernel, n_thr: int, B: int, args) -> None:
+    """``kernel(lo, hi, *args)`` over contiguous chunks of B on ``n_thr`` Python threads."""
+    if n_thr == 1:
+        kernel(0, B, *args)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    # contiguous chunks, a few per thread (balance when a core is busy with other work)
+    edges = np.linspace(0, B, min(B, 4 * n_thr) + 1).astype(int)
+    with ThreadPoolExecutor(n_thr) as ex:
+        futs = [ex.submit(kernel, int(lo), int(hi), *args)
+                for lo, hi in zip(edges[:-1], edges[1:], strict=True) if hi > lo]
+        for f in futs:
+            f.result()
+
+
+def _dispatch(mode: str, local: bool, n_thr: int, B: int, args) -> str:
+    """Run the batch kernels as ``mode`` asks; returns the mode that ran (``"threads"``/``"prange"``)."""
+    from . import _fast_batch as kb
+
+    prange_kernel = kb.local_prange if local else kb.generic_prange
+    range_kernel = kb.local_range if local else kb.generic_range
+    if mode == "prange":  # as asked, but one region at a time (waits for another thread's)
+        with _PRANGE_LOCK:
+            _run_prange(prange_kernel, n_thr, args)
+        return "prange"
+    if mode == "auto" and n_thr > 1 and B >= _PRANGE_MIN_RUNS_PER_THREAD * n_thr and not _prange_forbidden \
+            and _PRANGE_LOCK.acquire(blocking=False):
+        try:
+            _run_prange(prange_kernel, n_thr, args)
+        finally:
+            _PRANGE_LOCK.release()
+        return "prange"
+    _run_thread_chunks(range_kernel, n_thr, B, args)
+    return "threads"
+
+
 def propagate_batch(propagator, states, P, t, omega_m, accel_m, t_end=None, *, workers=None,
-                    mode: str = "threads") -> BatchResult:
+                    mode: str = "auto") -> BatchResult:
     """Propagate B filters over one shared time grid, spread over the cores.
 
     Equal (≤ 1e-12 relative; measured ~2e-16 local, 0 ECEF) to B separate
@@ -180,11 +254,21 @@ def propagate_batch(propagator, states, P, t, omega_m, accel_m, t_end=None, *, w
         Target time [s] (default ``t[-1]``).
     workers : int, optional
         Threads (default: the CPUs this process may use).
-    mode : {"threads", "prange"}
-        ``"threads"`` (default): Python threads over contiguous chunks of B, each one compiled
-        call without the GIL (safe under any caller, e.g. Dask's threaded workers).
-        ``"prange"``: one ``parallel=True`` compiled call (numba's threading layer; its workqueue
-        layer must not be entered from two threads at once).
+    mode : {"auto", "threads", "prange"}
+        How the runs are spread over ``workers`` threads; the results are the same in every mode.
+
+        ``"auto"`` (default): ``"prange"`` when it is safe and worth it, else ``"threads"``. It
+        takes ``"prange"`` when at least 4 runs per thread and more than one thread are asked for,
+        no other thread of the process is inside this function's ``"prange"`` call (a process-wide
+        lock, tried without waiting: a second caller, e.g. another Dask threaded worker, runs its
+        thread chunks instead of queueing behind the first, so it never blocks and cannot abort
+        numba's workqueue layer), and the process is not a fork child of one whose OpenMP layer
+        has started. Measured faster than ``"threads"`` at large B (see ``docs/batch.md``).
+        ``"threads"``: Python threads over contiguous chunks of B, each one compiled call without
+        the GIL (safe under any caller).
+        ``"prange"``: one ``parallel=True`` compiled call on numba's threading layer, always
+        (waits for another thread's ``"prange"`` call to end; numba parallel code of your own,
+        run at the same time from another thread, is not covered by that lock).
 
     Returns
     -------
@@ -207,8 +291,8 @@ def propagate_batch(propagator, states, P, t, omega_m, accel_m, t_end=None, *, w
     loop over :meth:`Propagator.propagate` (same results, no speed-up; ``result.compiled`` is
     ``False``). Memory: O(B·15²) plus the inputs and, per thread, one run's nodes.
     """
-    if mode not in ("threads", "prange"):
-        raise ArgumentError(f"mode must be 'threads' or 'prange', got {mode!r}")
+    if mode not in _MODES:
+        raise ArgumentError(f"mode must be 'auto', 'threads' or 'prange', got {mode!r}")
     if not isinstance(states, StateBatch):
         states = StateBatch.from_states(states)
     B = states.n
@@ -230,7 +314,6 @@ def propagate_batch(propagator, states, P, t, omega_m, accel_m, t_end=None, *, w
     if fast is False or P.shape[1] != IMU_DIM:
         return _loop(propagator, states, P, t, W, A, t_end)
     _mod, qc, wG, rot, gmode, gvec, gpar, method, hold, phi_order = fast
-    from . import _fast_batch as kb
 
     fpar = np.empty(13)
     fpar[0:12] = qc
@@ -248,23 +331,8 @@ def propagate_batch(propagator, states, P, t, omega_m, accel_m, t_end=None, *, w
               np.ascontiguousarray(gpar, dtype=float), t0, te, lim, model, method, bool(hold))
     extra = () if local else (bool(rot), int(gmode), int(phi_order))
     outs = (Xo, Po, st)
-    if mode == "prange":
-        (kb.local_prange if local else kb.generic_prange)(*common, *extra, *outs)
-    else:
-        fn = kb.local_range if local else kb.generic_range
-        n_thr = _threads(workers, B)
-        if n_thr == 1:
-            fn(0, B, *common, *extra, *outs)
-        else:
-            from concurrent.futures import ThreadPoolExecutor
-
-            # contiguous chunks, a few per thread (balance when a core is busy with other work)
-            edges = np.linspace(0, B, min(B, 4 * n_thr) + 1).astype(int)
-            with ThreadPoolExecutor(n_thr) as ex:
-                futs = [ex.submit(fn, int(lo), int(hi), *common, *extra, *outs)
-                        for lo, hi in zip(edges[:-1], edges[1:], strict=True) if hi > lo]
-                for f in futs:
-                    f.result()
+    ran = _dispatch(mode, local, _threads(workers, B), B, common + extra + outs)
+    logger.debug("propagate_batch: %d runs, %s kernel, mode %s", B, "local" if local else "generic", ran)
     failed = np.flatnonzero(st[:, 0] != 0)
     gaps = np.flatnonzero(st[:, 2] > 0)
     if failed.size or (gaps.size and propagator.gap_policy != "ignore"):
