@@ -121,3 +121,24 @@ def test_validate_across_chunk_borders():
         list(validate_chunks([_chunk([0, 5_000_000, 105_000_000])], "imu", gap_threshold_s=0.05))
     with pytest.raises(InputError, match="median sample rate .*wrong time unit"):
         list(validate_chunks([_chunk([0, 5, 10, 15])], "imu", time_unit="ns"))
+
+
+@pytest.mark.parametrize("model", ["cubic", "linear", "hold"])
+def test_chunking_is_exact_for_every_sample_model(rec, model):
+    """The blocks carry the sample model's stencil (eskf.propagator.sample_stencil) as context:
+    any chunking, and output times at samples (--at), equal one call over the whole stream."""
+    r, t_ns = rec
+    cfg = config_from_mapping({"imu": IMU})
+    base = cfg.propagator()
+    prop = type(base)(base.frame, base.noise, sample_model=model)
+    t0_off, t1_off = 50_000_000, 1_212_345_678
+    st = r.truth.state(10).replace(t=0.0)
+    t_rel = (t_ns - (t_ns[0] + t0_off)) * 1e-9
+    one = prop.propagate(st, cfg.initial_covariance(), t_rel, r.omega_m, r.accel_m, t_end=(t1_off - t0_off) * 1e-9)
+    at = np.array([t_ns[60], t_ns[123], t_ns[0] + t1_off])
+    for size, block, at_ns in [(7, 5, None), (300, 3, None), (64, 1000, None), (9, 4, at)]:
+        summ = propagate_stream(prop, st, cfg.initial_covariance(), _chunks(t_ns, r.omega_m, r.accel_m, size),
+                                int(t_ns[0]) + t0_off, int(t_ns[0]) + t1_off, at_ns=at_ns, block=block)
+        np.testing.assert_allclose(summ.final_state.p, one.state.p, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(summ.final_state.q, one.state.q, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(summ.final_P, one.P, rtol=1e-10, atol=1e-18)

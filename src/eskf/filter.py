@@ -111,7 +111,7 @@ from .errors import (
     NonFiniteTimeError,
     TimestampError,
 )
-from .propagator import PropagationResult
+from .propagator import SAMPLE_MODELS, PropagationResult, sample_stencil
 from .state import (
     BA,
     BG,
@@ -147,10 +147,6 @@ __all__ = ["Filter", "FilterCounters", "StackedUpdateResult"]
 
 logger = logging.getLogger("eskf.filter")
 
-#: Samples needed before the start / at-or-after the end of a propagation, per sample model.
-STENCIL_BEFORE = {"cubic": 2, "linear": 1, "hold": 1}
-STENCIL_AFTER = {"cubic": 2, "linear": 1, "hold": 1}
-STENCIL_SIZE = {"cubic": 4, "linear": 2, "hold": 1}
 OUT_OF_ORDER_POLICIES = ("error", "drop")
 LOOKAHEAD_POLICIES = ("require", "allow")
 _DEFAULT = object()
@@ -328,7 +324,7 @@ class Filter:
         covariance_form: str = "cholesky",
     ):
         model = getattr(propagator, "sample_model", "cubic")
-        if model not in STENCIL_BEFORE:
+        if model not in SAMPLE_MODELS:
             raise ArgumentError(f"unsupported sample_model {model!r} of the propagator")
         P = np.array(P, dtype=float, copy=True)
         if P.ndim != 2 or P.shape[0] != P.shape[1]:
@@ -349,7 +345,8 @@ class Filter:
             raise ArgumentError(f"max_clones must be >= 1 or None, got {max_clones!r}")
         if not (callable(window_policy) or window_policy in WINDOW_POLICIES):
             raise ArgumentError(f"window_policy must be 'oldest', 'error', 'manual' or a callable, got {window_policy!r}")
-        need = STENCIL_BEFORE[model]
+        stencil = sample_stencil(model)
+        need = stencil.before
         if int(buffer_margin) < need:
             raise ArgumentError(
                 f"buffer_margin must be >= {need} for sample_model {model!r} (the interpolation stencil "
@@ -378,9 +375,7 @@ class Filter:
         if covariance_form not in COVARIANCE_FORMS:
             raise ArgumentError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {covariance_form!r}")
         self.covariance_form = covariance_form
-        self._need_after = STENCIL_AFTER[model]
-        self._need_before = STENCIL_BEFORE[model]
-        self._stencil_size = STENCIL_SIZE[model]
+        self._need_after, self._need_before, self._stencil_size = stencil.after, stencil.before, stencil.size
 
         self._state = state
         # slots: the window plus the clone taken before the oldest goes; unbounded: room to grow by 8

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, fields, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,6 +45,8 @@ __all__ = [
     "PreparedSamples",
     "prepare_samples",
     "interpolate_samples",
+    "Stencil",
+    "sample_stencil",
 ]
 
 logger = logging.getLogger("eskf")
@@ -54,6 +57,55 @@ _EMPTY2 = np.empty((0, 0))
 _EMPTY3 = np.empty((0, 0, 0))
 
 SAMPLE_MODELS = ("cubic", "linear", "hold")
+
+
+class Stencil(NamedTuple):
+    """The samples a sample model reads around one propagation call (see :func:`sample_stencil`).
+
+    Attributes
+    ----------
+    before : int
+        Samples at or before the call's start time the first interval reads.
+    after : int
+        Samples at or after the call's end time it needs (one at least: the end must be covered).
+    size : int
+        Samples the interpolation of one interval reads in all (where the stencil is shifted
+        inward, at the start of a stream, a call needs at least this many).
+    """
+
+    before: int
+    after: int
+    size: int
+
+
+_STENCILS = {
+    # the Lagrange cubic of [t_j, t_{j+1}] reads samples j-1 … j+2
+    "cubic": Stencil(before=2, after=2, size=4),
+    # the line of [t_j, t_{j+1}] reads j and j+1
+    "linear": Stencil(before=1, after=1, size=2),
+    # the hold of [t_j, t_{j+1}) reads j only; the sample at or after the end is needed for
+    # coverage (without it the end is an extrapolation), not by the interpolation
+    "hold": Stencil(before=1, after=1, size=1),
+}
+
+
+def sample_stencil(sample_model: str) -> Stencil:
+    """The interpolation stencil of ``sample_model``: the one place this rule is written.
+
+    A caller that cuts a stream into calls (:class:`eskf.filter.Filter`,
+    :func:`eskf.io.pipeline.propagate_stream`, :mod:`eskf.montecarlo`) passes ``before`` samples at
+    or before each call's start and ``after`` samples at or after its end; each call then equals the
+    same span of one whole-stream call (to round-off).
+
+    Raises
+    ------
+    ValueError
+        (:class:`~eskf.errors.ArgumentError`) an unknown sample model.
+    """
+    try:
+        return _STENCILS[sample_model]
+    except (KeyError, TypeError):
+        raise ArgumentError(f"unknown sample_model {sample_model!r}; expected one of {SAMPLE_MODELS}") from None
 BACKENDS = ("auto", "numba", "reference")
 GAP_POLICIES = ("warn", "error", "ignore")
 
@@ -395,14 +447,17 @@ class Propagator:
 
     @property
     def stencil(self) -> tuple[int, int]:
-        """Neighbouring samples the input model reads around a call: ``(n_before, n_after)``.
+        """Neighbouring samples a call needs: ``(n_before, n_after)`` of :func:`sample_stencil`.
 
         A streaming caller that cuts a stream into calls must pass at least ``n_before`` samples at
         or before the state time and ``n_after`` samples at or after ``t_end`` for a call to equal
         one whole-stream call: ``cubic`` (2, 2) (the cubic of an interval reads samples
-        ``j-1 … j+2``), ``linear`` (1, 1), ``hold`` (1, 0).
+        ``j-1 … j+2``), ``linear`` (1, 1), ``hold`` (1, 1) (the held sample, and one at or after
+        ``t_end`` to cover it; this read (1, 0) before, which made a call ending at a sample fail
+        with a coverage error).
         """
-        return {"cubic": (2, 2), "linear": (1, 1), "hold": (1, 0)}[self.sample_model]
+        st = sample_stencil(self.sample_model)
+        return (st.before, st.after)
 
     def __repr__(self) -> str:
         return (

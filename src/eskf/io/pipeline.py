@@ -21,6 +21,7 @@ import numpy as np
 
 from eskf.errors import InputError
 from eskf.io._common import ImuChunk, concat_chunks, ns_to_seconds_str
+from eskf.propagator import sample_stencil
 
 __all__ = ["OutputBatch", "StreamSummary", "propagate_stream", "fraction_from_marks"]
 
@@ -245,6 +246,10 @@ def propagate_stream(
     done = False
     last_sample_ns: int | None = None
     span = None if t1_ns is None else max(1, int(t1_ns) - epoch)
+    stencil = sample_stencil(getattr(propagator, "sample_model", "cubic"))
+    # samples of one block call: the block, the stencil's context before its start and after its end
+    # (the end is a sample); the next call starts ``block`` samples on
+    n_call = block + stencil.before + stencil.after - 1
 
     def emit(t_ns, q, p, v, bg, ba, Pd, Pf, Ppp):
         summ.n_outputs += len(t_ns)
@@ -322,8 +327,8 @@ def propagate_stream(
                 for tg in targets + [t_end_ns]:
                     tg_rel = (tg - epoch) * 1e-9
                     if tg_rel > state.t:
-                        lo = max(int(np.searchsorted(t_rel, state.t, side="right")) - 2, 0)
-                        hi = min(int(np.searchsorted(t_rel, tg_rel, side="left")) + 2, t_rel.size)
+                        lo = max(int(np.searchsorted(t_rel, state.t, side="right")) - stencil.before, 0)
+                        hi = min(int(np.searchsorted(t_rel, tg_rel, side="left")) + stencil.after, t_rel.size)
                         res = propagate(
                             blk, t_rel, state, P, t_rel[lo:hi], blk.omega[lo:hi], blk.accel[lo:hi], t_end=tg_rel
                         )
@@ -341,9 +346,10 @@ def propagate_stream(
             else:
                 progress(None if fraction_at is None else fraction_at(t_end_ns))
 
-    # Context kept around every propagator call so that the interpolation of the inputs (the
-    # propagator's sample model is cubic through j-1 … j+2 by default) sees the same neighbours
-    # as one call over the whole stream: two samples at/before the state time, one after t_end.
+    # Context kept around every propagator call so that the interpolation of the inputs sees the
+    # same neighbours as one call over the whole stream: the sample model's stencil
+    # (eskf.propagator.sample_stencil; cubic: two samples at/before the state time, two at/after
+    # t_end). A block call spans ``block`` samples plus that context.
     pending: list[ImuChunk] = []
     buf: ImuChunk | None = None
     for ch in chunks:
@@ -364,11 +370,11 @@ def propagate_stream(
                 )
             pre = concat_chunks(pending + [ch.slice(slice(0, k))])
             if k == len(ch):
-                keep_n = min(2, len(pre))
+                keep_n = min(stencil.before, len(pre))
                 summ.n_before += len(pre) - keep_n
                 pending = [pre.slice(slice(len(pre) - keep_n, None))]
                 continue
-            keep_n = min(2, len(pre))
+            keep_n = min(stencil.before, len(pre))
             summ.n_before += len(pre) - keep_n
             buf = concat_chunks([pre.slice(slice(len(pre) - keep_n, None)), ch.slice(slice(k, None))])
             pending = []
@@ -384,13 +390,13 @@ def propagate_stream(
             buf = concat_chunks([buf, ch])
         if t1_ns is not None:
             k = int(np.searchsorted(buf.t_ns, t1_ns, side="left"))  # first sample >= t1
-            if k + 1 < len(buf):
-                summ.n_after += len(buf) - (k + 2)
-                buf = buf.slice(slice(0, k + 2))
+            if k + stencil.after <= len(buf):
+                summ.n_after += len(buf) - (k + stencil.after)
+                buf = buf.slice(slice(0, k + stencil.after))
                 done = True
-        while len(buf) >= block + 3:
-            sub = buf.slice(slice(0, block + 3))
-            t_end_ns = int(sub.t_ns[-2])
+        while len(buf) >= n_call:
+            sub = buf.slice(slice(0, n_call))
+            t_end_ns = int(sub.t_ns[n_call - stencil.after])
             if t1_ns is not None and t_end_ns >= t1_ns:
                 break
             run_block(sub, t_end_ns)
