@@ -171,12 +171,16 @@ def bench_overhead(n_rec: int = 40, duration: float = 1.0, repeats: int = 5) -> 
         lines = ["defaults:", f"  config: {cfg}", f"  imu: {d / 'imu0.csv'}", f"  init: {d / 'groundtruth.csv'}",
                  "runs:"] + [f"  - name: r{i}" for i in range(n_rec)]
         (tmp / "m.yaml").write_text("\n".join(lines) + "\n")
+        # the warm-up run has a name of its own: Dask keys a run's task by its name, and a key the
+        # scheduler still holds would return the earlier result instead of running again
+        (tmp / "warm.yaml").write_text("\n".join(lines[:-n_rec] + ["  - name: warm"]) + "\n")
         per_run, inproc, cluster_wall, startup, in_worker = [], [], [], [], []
         for rep in range(repeats):
             out = tmp / f"seq{rep}"
             man = cli_batch.load_manifest(str(tmp / "m.yaml"), str(out))
             os.makedirs(out)
-            cli_batch.run_one(man.runs[0])  # warm (numba, kernels, config)
+            row = cli_batch.run_one(man.runs[0])  # warm (numba, kernels, config)
+            assert row["status"] == "ok", row
             os.remove(man.runs[0].out)
             os.remove(man.runs[0].covariance)
             t0 = time.perf_counter()
@@ -192,8 +196,7 @@ def bench_overhead(n_rec: int = 40, duration: float = 1.0, repeats: int = 5) -> 
             client.run(cli_batch._warm_up)
             warm_dir = tmp / f"warm{rep}"
             os.makedirs(warm_dir)
-            wman = cli_batch.load_manifest(str(tmp / "m.yaml"), str(warm_dir))
-            wman = cli_batch.Manifest(wman.path, wman.runs[:1])
+            wman = cli_batch.load_manifest(str(tmp / "warm.yaml"), str(warm_dir))
             cli_batch.run_manifest(wman, str(warm_dir), client, progress=False)
             startup.append(time.perf_counter() - t0)
             man = cli_batch.load_manifest(str(tmp / "m.yaml"), str(out))
