@@ -313,10 +313,8 @@ def propagate_batch(propagator, states, P, t, omega_m, accel_m, t_end=None, *, w
     fast = propagator._fast_params()
     if fast is False or P.shape[1] != IMU_DIM:
         return _loop(propagator, states, P, t, W, A, t_end)
-    _mod, qc, wG, rot, gmode, gvec, gpar, method, hold, phi_order = fast
-
     fpar = np.empty(13)
-    fpar[0:12] = qc
+    fpar[0:12] = fast.qc
     fpar[12] = np.inf if propagator.gap_threshold is None else float(propagator.gap_threshold)
     P = np.ascontiguousarray(P)
     X = states.packed()
@@ -326,10 +324,11 @@ def propagate_batch(propagator, states, P, t, omega_m, accel_m, t_end=None, *, w
     t0 = states.t
     lim = propagator.extrapolation_limit
     model = propagator._model_id
-    local = not rot and gmode == 0 and phi_order == 0 and qc[0] == qc[1] == qc[2] and qc[3] == qc[4] == qc[5]
-    common = (t, W, A, X, P, fpar, np.ascontiguousarray(wG, dtype=float), np.ascontiguousarray(gvec, dtype=float),
-              np.ascontiguousarray(gpar, dtype=float), t0, te, lim, model, method, bool(hold))
-    extra = () if local else (bool(rot), int(gmode), int(phi_order))
+    local = fast.closed_form_local
+    common = (t, W, A, X, P, fpar, np.ascontiguousarray(fast.omega_G, dtype=float),
+              np.ascontiguousarray(fast.gravity_vector, dtype=float), np.ascontiguousarray(fast.gravity_params, dtype=float),
+              t0, te, lim, model, fast.integrator_id, bool(fast.hold))
+    extra = () if local else (bool(fast.rotating), int(fast.gravity_mode), int(fast.phi_order))
     outs = (Xo, Po, st)
     ran = _dispatch(mode, local, _threads(workers, B), B, common + extra + outs)
     logger.debug("propagate_batch: %d runs, %s kernel, mode %s", B, "local" if local else "generic", ran)

@@ -110,6 +110,33 @@ BACKENDS = ("auto", "numba", "reference")
 GAP_POLICIES = ("warn", "error", "ignore")
 
 
+class KernelParams(NamedTuple):
+    """A propagator's static arguments of the compiled kernels (:mod:`eskf._fast`), by name.
+
+    Resolved once per propagator (:meth:`Propagator._fast_params`); read by the single-run
+    dispatcher, the one-call path and :func:`eskf.batch.propagate_batch`.
+    """
+
+    module: object  #: the kernel module, :mod:`eskf._fast`
+    qc: np.ndarray  #: diag(Qc), (12,) [continuous-time noise densities squared]
+    omega_G: np.ndarray  #: frame rotation rate (3,) [rad/s] (zero for a non-rotating frame)
+    rotating: bool  #: the frame rotates (ECEF)
+    gravity_mode: int  #: 0 constant, else the model id of :func:`eskf._fast.frame_params`
+    gravity_vector: np.ndarray  #: constant gravity (3,) [m/s²]
+    gravity_params: np.ndarray  #: gravity model parameters (3,)
+    integrator_id: int  #: :data:`eskf._fast.INTEGRATOR_IDS` of the nominal integrator
+    hold: bool  #: the sample model is the zero-order hold
+    phi_order: int  #: 0 for ``phi="expm"``, N for ``"taylorN"``
+
+    @property
+    def closed_form_local(self) -> bool:
+        """The closed-form local kernel applies: non-rotating, constant gravity, ``expm``, and
+        isotropic gyro and accelerometer noise (otherwise the generic series kernel runs)."""
+        qc = self.qc
+        return bool(not self.rotating and self.gravity_mode == 0 and self.phi_order == 0
+                    and qc[0] == qc[1] == qc[2] and qc[3] == qc[4] == qc[5])
+
+
 @dataclass(frozen=True, slots=True)
 class PropagationHistory:
     """Per-node states and covariance of one propagation (nodes include both ends).
@@ -761,8 +788,9 @@ class Propagator:
             int(n_dup), int(n_gaps), max_dt, health, history, out,
         )
 
-    def _fast_params(self):
-        """The kernel's static arguments, or ``False`` when the reference loop must run."""
+    def _fast_params(self) -> KernelParams | bool:
+        """The kernel's static arguments (:class:`KernelParams`), or ``False`` when the reference
+        loop must run."""
         if self._fast is None:
             self._fast = False
             if self.backend != "reference":
@@ -784,31 +812,33 @@ class Propagator:
                 self._model_id = _fast_prep.MODEL_IDS[self.sample_model]
                 qc = np.ascontiguousarray(np.diag(self._Qc), dtype=float)
                 method = _fast.INTEGRATOR_IDS[self.integrator]
-                self._fast = (
-                    _fast, qc, wG, rot, gmode, gvec, gpar, method, self.sample_model == "hold", phi_order,
+                self._fast = KernelParams(
+                    module=_fast, qc=qc, omega_G=wG, rotating=rot, gravity_mode=gmode, gravity_vector=gvec,
+                    gravity_params=gpar, integrator_id=method, hold=self.sample_model == "hold", phi_order=phi_order,
                 )
-                self._setup_call(qc, wG, rot, gmode, gvec, gpar, method, phi_order)
+                self._setup_call(self._fast)
         return self._fast
 
-    def _setup_call(self, qc, wG, rot, gmode, gvec, gpar, method, phi_order):
+    def _setup_call(self, kp: KernelParams):
         """Packed parameters of :mod:`eskf._fast_call` (one compiled call per propagation)."""
         from . import _fast_call
 
-        local = not rot and gmode == 0
+        local = not kp.rotating and kp.gravity_mode == 0
         fpar = np.zeros(_fast_call.N_FPAR)
         fpar[3] = np.inf if self.gap_threshold is None else float(self.gap_threshold)
-        fpar[4:16] = qc
-        fpar[16:19] = wG
-        fpar[19:22] = gvec
-        fpar[22:25] = gpar
+        fpar[4:16] = kp.qc
+        fpar[16:19] = kp.omega_G
+        fpar[19:22] = kp.gravity_vector
+        fpar[22:25] = kp.gravity_params
         self._fpar = fpar
         self._ipar = np.array(
-            [self._model_id, method, self.sample_model == "hold", 0, self.gap_policy == "error", local, rot, gmode],
+            [self._model_id, kp.integrator_id, kp.hold, 0, self.gap_policy == "error", local, kp.rotating,
+             kp.gravity_mode],
             dtype=np.int64,
         )
         self._call_mod = _fast_call  # predict_pose: any supported frame
         # propagate as one call: the closed-form kernel's cases (see _fast.run_kernel)
-        self._call = bool(local and phi_order == 0 and qc[0] == qc[1] == qc[2] and qc[3] == qc[4] == qc[5])
+        self._call = kp.closed_form_local
 
     def _run(self, state, P_ii, tau, U0, Um, U1, record):
         """One batch: the compiled kernel when available (see ``backend``), else :meth:`_run_reference`."""
@@ -816,7 +846,6 @@ class Propagator:
         if fast is False:
             with single_threaded_blas():
                 return self._run_reference(state, P_ii, tau, U0, Um, U1, record)
-        mod, qc, wG, rot, gmode, gvec, gpar, method, hold, phi_order = fast
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)
         p = np.array(state.p, dtype=float)
@@ -832,10 +861,11 @@ class Propagator:
             rec = 1 if record == "diag" else 2  # "pp": the full block, cut by the caller
             hq, hv, hp, hPd = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 3)), np.empty((M, IMU_DIM))
             hP = np.empty((M, IMU_DIM, IMU_DIM)) if rec == 2 else _EMPTY3
-        Phi_acc = mod.run_kernel(
+        Phi_acc = fast.module.run_kernel(
             np.ascontiguousarray(tau, dtype=float), np.ascontiguousarray(U0), np.ascontiguousarray(Um),
-            np.ascontiguousarray(U1), q, v, p, bg, ba, P, qc, wG, rot, gmode, gvec, gpar,
-            method, hold, phi_order, rec, hq, hv, hp, hPd, hP,
+            np.ascontiguousarray(U1), q, v, p, bg, ba, P, fast.qc, fast.omega_G, fast.rotating, fast.gravity_mode,
+            fast.gravity_vector, fast.gravity_params, fast.integrator_id, fast.hold, fast.phi_order,
+            rec, hq, hv, hp, hPd, hP,
         )
         hist = None
         if rec:
