@@ -500,7 +500,7 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         earth_rate=errs(_number, m.get("earth_rate", 7.292115e-5), "model.earth_rate", src, nonneg=True, default=7.292115e-5),
     )
 
-    from eskf.discretize import PHI_METHODS, QD_METHODS
+    from eskf.discretize import PHI_METHODS, QD_METHODS, phi_order
     from eskf.integrators import INTEGRATORS
 
     p = _section(
@@ -511,7 +511,9 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         errs,
     )
     phi = p.get("phi", "expm")
-    if not (phi == "expm" or (isinstance(phi, str) and phi.startswith("taylor") and phi[6:].isdigit() and int(phi[6:]) >= 1)):
+    try:
+        phi_order(phi)
+    except ValueError:
         errs.add("propagation.phi", f"expected one of {', '.join(PHI_METHODS)}, got {phi!r}")
         phi = "expm"
     prop = PropagationConfig(

@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import ArgumentError
 
-__all__ = ["discretize", "phi_matrix", "QD_METHODS", "PHI_METHODS"]
+__all__ = ["discretize", "phi_matrix", "phi_order", "QD_METHODS", "PHI_METHODS"]
 
 
 def expm(A):
@@ -35,15 +35,24 @@ QD_METHODS = ("van_loan", "trapezoid", "taylor3", "phi_q_phi", "simple")
 PHI_METHODS = ("expm", "taylor1", "taylor2", "taylor3", "taylor4", "taylorN")
 
 
-def _taylor_order(phi: str) -> int:
-    if phi.startswith("taylor"):
-        try:
-            n = int(phi[6:])
-        except ValueError:
-            n = -1
-        if n >= 1:
-            return n
-    raise ArgumentError(f"unknown Phi method {phi!r}; expected 'expm' or 'taylorN' with N >= 1")
+def phi_order(phi) -> int:
+    """The Taylor order of a ``Φ`` method name: 0 for ``"expm"``, N for ``"taylorN"`` (N >= 1).
+
+    The one parser of the ``phi`` option (used by :func:`phi_matrix`, the propagator and the
+    config); N is written in ASCII digits.
+
+    Raises
+    ------
+    ValueError
+        (:class:`~eskf.errors.ArgumentError`) any other name, naming it.
+    """
+    if phi == "expm":
+        return 0
+    if isinstance(phi, str) and phi.startswith("taylor"):
+        digits = phi[6:]
+        if digits.isascii() and digits.isdigit() and int(digits) >= 1:
+            return int(digits)
+    raise ArgumentError(f"unknown phi {phi!r}; expected 'expm' or 'taylorN' with N >= 1")
 
 
 def phi_matrix(F, dt: float, phi: str = "expm") -> np.ndarray:
@@ -57,7 +66,7 @@ def phi_matrix(F, dt: float, phi: str = "expm") -> np.ndarray:
     Fdt = np.asarray(F, dtype=float) * dt
     if phi == "expm":
         return expm(Fdt)
-    n = _taylor_order(phi)
+    n = phi_order(phi)
     out = np.eye(Fdt.shape[0])
     term = np.eye(Fdt.shape[0])
     for k in range(1, n + 1):

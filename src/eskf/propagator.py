@@ -31,7 +31,7 @@ import numpy as np
 
 from ._checks import check_input_covariance, finite_time
 from ._threads import single_threaded_blas
-from .discretize import PHI_METHODS, QD_METHODS, discretize
+from .discretize import QD_METHODS, discretize, phi_order
 from .errors import ArgumentError, CoverageError, TimestampError
 from .health import CovarianceHealth, check_covariance
 from .integrators import INTEGRATORS, integrate_step
@@ -444,8 +444,7 @@ class Propagator:
             raise ArgumentError(f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}")
         if discretization not in QD_METHODS:
             raise ArgumentError(f"unknown discretization {discretization!r}; expected one of {QD_METHODS}")
-        if not (phi == "expm" or (phi.startswith("taylor") and phi[6:].isdigit() and int(phi[6:]) >= 1)):
-            raise ArgumentError(f"unknown phi {phi!r}; expected one of {PHI_METHODS}")
+        phi_order(phi)  # raises for an unknown name
         if sample_model not in SAMPLE_MODELS:
             raise ArgumentError(f"unknown sample_model {sample_model!r}; expected one of {SAMPLE_MODELS}")
         if gap_policy not in GAP_POLICIES:
@@ -807,14 +806,14 @@ class Propagator:
                     logger.debug("eskf: reference propagation (fast kernel does not support %s)", why)
                     return False
                 wG, rot, gmode, gvec, gpar = _fast.frame_params(self.frame)
-                phi_order = 0 if self.phi == "expm" else int(self.phi[6:])
+                order = phi_order(self.phi)
                 self._prep = _fast_prep
                 self._model_id = _fast_prep.MODEL_IDS[self.sample_model]
                 qc = np.ascontiguousarray(np.diag(self._Qc), dtype=float)
                 method = _fast.INTEGRATOR_IDS[self.integrator]
                 self._fast = KernelParams(
                     module=_fast, qc=qc, omega_G=wG, rotating=rot, gravity_mode=gmode, gravity_vector=gvec,
-                    gravity_params=gpar, integrator_id=method, hold=self.sample_model == "hold", phi_order=phi_order,
+                    gravity_params=gpar, integrator_id=method, hold=self.sample_model == "hold", phi_order=order,
                 )
                 self._setup_call(self._fast)
         return self._fast
