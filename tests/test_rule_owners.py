@@ -38,3 +38,63 @@ def test_phi_names_refused_alike_by_every_entry_point(name):
         assert str(direct.value) == str(owner.value)
     with pytest.raises(ConfigError, match="propagation.phi"):
         config_from_mapping({"imu": IMU, "propagation": {"phi": name}})
+
+
+def _imu(n=40):
+    rec = eskf.simulate_imu(eskf.FigureEightTrajectory(), eskf.LocalFrame(), 100.0, (n - 1) / 100.0)
+    return rec.t.copy(), rec.omega_m.copy(), rec.accel_m.copy(), rec.truth.state(0)
+
+
+def _messages(t, w, a, x0):
+    """The error message of each IMU entry point for the same arrays."""
+    from eskf.filter import Filter
+    from eskf.propagator import prepare_samples
+
+    P0 = np.eye(15) * 1e-4
+    calls = {
+        "prepare_samples": lambda: prepare_samples(t, w, a),
+        "numba": lambda: eskf.Propagator(eskf.LocalFrame(), NOISE).propagate(x0, P0, t, w, a, t_end=0.3),
+        "numba generic": lambda: eskf.Propagator(eskf.LocalFrame(), NOISE, phi="taylor6").propagate(
+            x0, P0, t, w, a, t_end=0.3),
+        "reference": lambda: eskf.Propagator(eskf.LocalFrame(), NOISE, backend="reference").propagate(
+            x0, P0, t, w, a, t_end=0.3),
+        "predict_pose": lambda: eskf.Propagator(eskf.LocalFrame(), NOISE).predict_pose(x0, t, w, a, 0.3),
+        "Filter.feed_imu": lambda: Filter(eskf.Propagator(eskf.LocalFrame(), NOISE), x0, P0).feed_imu(t, w, a),
+    }
+    out = {}
+    for name, call in calls.items():
+        with pytest.raises(ValueError) as exc:
+            call()
+        out[name] = (type(exc.value), str(exc.value))
+    return out
+
+
+def test_imu_shape_errors_are_one_message_everywhere():
+    t, w, a, x0 = _imu()
+    msgs = _messages(t, w[:-1], a, x0)
+    assert {m for _, m in msgs.values()} == {"omega_m and accel_m must have shape (40, 3) to match t; got (39, 3) and (40, 3)"}
+
+
+@pytest.mark.parametrize("what", ["time", "rate", "force"])
+def test_non_finite_imu_samples_are_one_message_everywhere(what):
+    t, w, a, x0 = _imu()
+    {"time": t, "rate": w[:, 1], "force": a[:, 2]}[what][7] = np.nan
+    msgs = _messages(t, w, a, x0)
+    expected = ("IMU sample 7: non-finite time nan" if what == "time"
+                else f"IMU sample 7 (t={float(t[7])!r}): non-finite rate or specific force")
+    cls = eskf.errors.NonFiniteTimeError if what == "time" else eskf.TimestampError
+    for name, (typ, msg) in msgs.items():
+        assert issubclass(typ, cls), name
+        # the Filter says which call: "IMU sample 7 of this call"
+        assert msg == (expected.replace("IMU sample 7", "IMU sample 7 of this call") if name == "Filter.feed_imu"
+                       else expected), name
+
+
+def test_decreasing_time_is_one_message_for_every_propagation_backend():
+    t, w, a, x0 = _imu()
+    t[12] = t[10]
+    msgs = _messages(t, w, a, x0)
+    msgs.pop("Filter.feed_imu")  # a stream: an older sample is its out_of_order policy (tested in test_filter)
+    assert {m for _, m in msgs.values()} == {
+        f"sample 12: time stamp {float(t[12])!r} s is earlier than sample 11 at {float(t[11])!r} s (dt = {t[12] - t[11]:.6g} s); "
+        "IMU time stamps must increase"}

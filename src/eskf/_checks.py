@@ -10,9 +10,10 @@ import math
 
 import numpy as np
 
-from .errors import CovarianceError, NonFiniteTimeError
+from .errors import ArgumentError, CovarianceError, NonFiniteTimeError, TimestampError
 
-__all__ = ["finite_time", "check_input_covariance", "ASYMMETRY_TOLERANCE"]
+__all__ = ["finite_time", "check_input_covariance", "ASYMMETRY_TOLERANCE", "imu_arrays", "check_imu_finite",
+           "check_imu_increasing"]
 
 #: Largest accepted ``max |P − Pᵀ|`` of an input covariance, relative to its largest ``|P_ij|``.
 #: Round-off of products like ``Φ P Φᵀ`` leaves ~1e-16 relative; a hand-assembled or transposed-
@@ -72,3 +73,61 @@ def check_input_covariance(P: np.ndarray, name: str = "P", psd_tolerance: float 
                 f"(accepted >= {-tol:.3g})"
             ) from None
     return asym
+
+
+# ----------------------------------------------------------------------------- IMU arrays
+# The one owner of the IMU array rules of the library API (Propagator.propagate / predict_pose,
+# prepare_samples, Filter.feed_imu, and through them propagate_batch): shapes, finite values,
+# increasing time. The compiled preparation (eskf._fast_prep) repeats the finite/increasing tests
+# inside the kernel for speed and, when they fail, lets these functions word the error.
+
+
+def imu_arrays(t, omega_m, accel_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t (N,), omega_m (N, 3), accel_m (N, 3))`` as float arrays (``t`` flattened; no copies).
+
+    Raises
+    ------
+    ValueError
+        (:class:`~eskf.errors.ArgumentError`) ``omega_m`` or ``accel_m`` not of shape ``(N, 3)``.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1:
+        t = t.reshape(-1)
+    w = np.asarray(omega_m, dtype=float)
+    a = np.asarray(accel_m, dtype=float)
+    n = t.shape[0]
+    if w.shape != (n, 3) or a.shape != (n, 3):
+        raise ArgumentError(f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}")
+    return t, w, a
+
+
+def check_imu_finite(t: np.ndarray, omega_m: np.ndarray, accel_m: np.ndarray, of: str = "") -> None:
+    """Raise for the first IMU sample with a non-finite value (``of``: appended to "IMU sample i").
+
+    Raises
+    ------
+    NonFiniteTimeError
+        Its time stamp is NaN or infinite (also a :class:`~eskf.errors.TimestampError`).
+    TimestampError
+        Its rate or specific force is.
+    """
+    bad = ~(np.isfinite(t) & np.all(np.isfinite(omega_m), axis=1) & np.all(np.isfinite(accel_m), axis=1))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        if not math.isfinite(t[i]):
+            raise NonFiniteTimeError(f"IMU sample {i}{of}: non-finite time {float(t[i])!r}", index=i)
+        raise TimestampError(f"IMU sample {i}{of} (t={float(t[i])!r}): non-finite rate or specific force", index=i)
+
+
+def check_imu_increasing(t: np.ndarray, dt: np.ndarray | None = None) -> None:
+    """Raise :class:`~eskf.errors.TimestampError` for the first time stamp earlier than its
+    predecessor (equal stamps are duplicates: see the timestamp policy); ``dt``: ``np.diff(t)``."""
+    dt = np.diff(t) if dt is None else dt
+    back = np.flatnonzero(dt < 0.0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise TimestampError(
+            f"sample {i}: time stamp {float(t[i])!r} s is earlier than sample {i - 1} at {float(t[i - 1])!r} s "
+            f"(dt = {dt[i - 1]:.6g} s); IMU time stamps must increase",
+            index=i,
+        )

@@ -98,7 +98,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import check_input_covariance, finite_time
+from ._checks import check_imu_finite, check_input_covariance, finite_time, imu_arrays
 from ._threads import single_threaded_blas
 from .clones import CovarianceBuffer
 from .errors import (
@@ -108,7 +108,6 @@ from .errors import (
     CloneIndexError,
     CovarianceError,
     CoverageError,
-    NonFiniteTimeError,
     TimestampError,
 )
 from .propagator import SAMPLE_MODELS, PropagationResult, sample_stencil
@@ -630,22 +629,12 @@ class Filter:
                 raise ArgumentError(f"one sample needs omega_m and accel_m of shape (3,), got {w.shape} and {a.shape}")
             t, w, a = t.reshape(1), w.reshape(1, 3), a.reshape(1, 3)
         else:
-            t = t.reshape(-1)
-            n = t.shape[0]
-            if w.shape != (n, 3) or a.shape != (n, 3):
-                raise ArgumentError(
-                    f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
-                )
+            t, w, a = imu_arrays(t, w, a)
         n = t.shape[0]
         if n == 0:
             return 0
+        check_imu_finite(t, w, a, of=" of this call")
         u = np.concatenate([w, a], axis=1)
-        bad = ~(np.isfinite(t) & np.all(np.isfinite(u), axis=1))
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            if not np.isfinite(t[i]):
-                raise NonFiniteTimeError(f"IMU sample {i} of this call: non-finite time {float(t[i])!r}", index=i)
-            raise TimestampError(f"IMU sample {i} of this call (t={float(t[i])!r}): non-finite time, rate or specific force", index=i)
         self._counters.received += n
 
         has_prev = self._b1 > self._b0

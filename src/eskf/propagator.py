@@ -29,7 +29,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import check_input_covariance, finite_time
+from ._checks import (
+    check_imu_finite,
+    check_imu_increasing,
+    check_input_covariance,
+    finite_time,
+    imu_arrays,
+)
 from ._threads import single_threaded_blas
 from .discretize import QD_METHODS, discretize, phi_order
 from .errors import ArgumentError, CoverageError, TimestampError
@@ -315,29 +321,13 @@ def prepare_samples(t, omega_m, accel_m) -> PreparedSamples:
     ValueError
         Wrong shapes.
     """
-    t = np.asarray(t, dtype=float).reshape(-1)
-    w = np.asarray(omega_m, dtype=float)
-    a = np.asarray(accel_m, dtype=float)
+    t, w, a = imu_arrays(t, omega_m, accel_m)
     n = t.shape[0]
-    if w.shape != (n, 3) or a.shape != (n, 3):
-        raise ArgumentError(
-            f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
-        )
     if n == 0:
         raise CoverageError("no IMU samples given")
-    bad = ~(np.isfinite(t) & np.all(np.isfinite(w), axis=1) & np.all(np.isfinite(a), axis=1))
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise TimestampError(f"sample {i} (t={float(t[i])!r}): non-finite time, rate or specific force", index=i)
+    check_imu_finite(t, w, a)
     dt = np.diff(t)
-    back = np.flatnonzero(dt < 0.0)
-    if back.size:
-        i = int(back[0]) + 1
-        raise TimestampError(
-            f"sample {i}: time stamp {float(t[i])!r} s is earlier than sample {i - 1} at {float(t[i - 1])!r} s "
-            f"(dt = {dt[i - 1]:.6g} s); IMU time stamps must increase",
-            index=i,
-        )
+    check_imu_increasing(t, dt)
     keep = np.ones(n, dtype=bool)
     keep[1:] = dt > 0.0
     n_dup = int(n - keep.sum())
@@ -562,13 +552,7 @@ class Propagator:
             n_gaps, max_dt = self._check_gaps(tau)
             return tau, U0, Um, U1, n_used, samples.n_duplicates, n_gaps, max_dt
         prep = self._prep
-        t = np.asarray(t, dtype=float).reshape(-1)
-        w = np.asarray(omega_m, dtype=float)
-        a = np.asarray(accel_m, dtype=float)
-        if w.shape != (t.shape[0], 3) or a.shape != (t.shape[0], 3):
-            raise ArgumentError(
-                f"omega_m and accel_m must have shape ({t.shape[0]}, 3) to match t; got {w.shape} and {a.shape}"
-            )
+        t, w, a = imu_arrays(t, omega_m, accel_m)
         t0 = float(state_t)
         if t_end is None:
             te = float(t[-1]) if t.shape[0] else t0
@@ -710,15 +694,9 @@ class Propagator:
 
     def _call_inputs(self, state, t, omega_m, accel_m, t_end, extrapolation_limit):
         """Inputs of :mod:`eskf._fast_call`: ``(t, w, a, t0, t_end, lim)`` (arrays C-contiguous, writable)."""
-        t = np.asarray(t, dtype=float)
-        t = _c(t if t.ndim == 1 else t.reshape(-1))
-        w = _c(np.asarray(omega_m, dtype=float))
-        a = _c(np.asarray(accel_m, dtype=float))
+        t, w, a = imu_arrays(t, omega_m, accel_m)
+        t, w, a = _c(t), _c(w), _c(a)
         n = t.shape[0]
-        if w.shape != (n, 3) or a.shape != (n, 3):
-            raise ArgumentError(
-                f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
-            )
         t0 = float(state.t)
         te = (float(t[-1]) if n else t0) if t_end is None else float(t_end)
         lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
