@@ -58,12 +58,13 @@ def _variants(prop, states, P0, t, W, A) -> dict:
     }
 
 
-def bench_kernel(repeats: int) -> None:
+def bench_kernel(repeats: int, sizes=(1, 10, 100, 1000), ecef: bool = True) -> None:
     N = 2000
     P0 = np.diag(np.repeat([0.01, 2e-3, 0.05, 0.05, 0.02], 3) ** 2)
     noise = eskf.ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3)
-    cases = [("local", eskf.LocalFrame(), eskf.FigureEightTrajectory(), B) for B in (1, 10, 100, 1000)]
-    cases.append(("ecef", eskf.EcefFrame(), eskf.EcefTrajectory(eskf.FigureEightTrajectory()), 100))
+    cases = [("local", eskf.LocalFrame(), eskf.FigureEightTrajectory(), B) for B in sizes]
+    if ecef:
+        cases.append(("ecef", eskf.EcefFrame(), eskf.EcefTrajectory(eskf.FigureEightTrajectory()), 100))
     ncpu = len(os.sched_getaffinity(0))
     print(f"propagate_batch, N = {N} samples per filter, {ncpu} CPUs, load {os.getloadavg()[0]:.1f} "
           f"(1-min average at start); median of {repeats}; Msamples/s (ratio to the loop)")
@@ -229,9 +230,11 @@ def main() -> None:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--skip-kernel", action="store_true")
     ap.add_argument("--skip-overhead", action="store_true")
+    ap.add_argument("--sizes", default="1,10,100,1000", help="batch sizes B of part 1 (comma-separated)")
+    ap.add_argument("--skip-ecef", action="store_true")
     a = ap.parse_args()
     if not a.skip_kernel:
-        bench_kernel(a.repeats)
+        bench_kernel(a.repeats, tuple(int(x) for x in a.sizes.split(",")), not a.skip_ecef)
     if not a.skip_overhead:
         bench_overhead()
     if not a.skip_cli:
