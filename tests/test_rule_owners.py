@@ -98,3 +98,73 @@ def test_decreasing_time_is_one_message_for_every_propagation_backend():
     assert {m for _, m in msgs.values()} == {
         f"sample 12: time stamp {float(t[12])!r} s is earlier than sample 11 at {float(t[11])!r} s (dt = {t[12] - t[11]:.6g} s); "
         "IMU time stamps must increase"}
+
+
+# ------------------------------------------------------------------ the timestamp policy
+def test_timestamp_policy_defaults_per_entry_point():
+    from eskf.io.validate import validate_chunks
+    from eskf.timestamps import ARRAY_DEFAULTS, FILE_DEFAULTS
+
+    prop = eskf.Propagator(eskf.LocalFrame(), NOISE)
+    assert prop.timestamps == ARRAY_DEFAULTS == eskf.timestamps.TimestampPolicy()
+    assert (ARRAY_DEFAULTS.duplicates, ARRAY_DEFAULTS.gap_policy) == ("drop", "warn")
+    cfg = config_from_mapping({"imu": IMU})
+    assert cfg.propagation.timestamp_policy(cfg.gap_threshold_s()) == FILE_DEFAULTS.replace(gap_threshold=0.05)
+    assert (FILE_DEFAULTS.duplicates, FILE_DEFAULTS.gap_policy) == ("error", "error")
+    import inspect
+
+    sig = inspect.signature(validate_chunks).parameters
+    assert (sig["duplicates"].default, sig["gap_policy"].default) == ("error", "error")
+
+
+def test_the_library_drops_repeated_stamps_and_a_file_refuses_them():
+    from eskf.errors import InputError
+    from eskf.io._common import ImuChunk
+    from eskf.io.validate import validate_chunks
+
+    t, w, a, x0 = _imu()
+    t[9] = t[8]
+    w[9], a[9] = w[8], a[8]
+    r = eskf.Propagator(eskf.LocalFrame(), NOISE).propagate(x0, np.eye(15) * 1e-4, t, w, a)
+    assert r.n_duplicates == 1
+    ch = ImuChunk(np.rint(t * 1e9).astype(np.int64), w, a, np.arange(t.size) + 1)
+    with pytest.raises(InputError, match="duplicate time stamp .*propagation.duplicates: drop"):
+        list(validate_chunks([ch], "imu.csv"))
+    assert len(list(validate_chunks([ch], "imu.csv", duplicates="drop"))[0]) == t.size - 1
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    (dict(gap_policy="raise"), r"unknown gap_policy 'raise'; expected one of \('warn', 'error', 'ignore'\)"),
+    (dict(duplicates="keep"), r"unknown duplicates 'keep'; expected one of \('drop', 'error'\)"),
+    (dict(gap_threshold=0.0), r"gap_threshold must be > 0 s or None, got 0.0"),
+    (dict(gap_threshold=float("nan")), r"gap_threshold must be > 0 s or None"),
+])
+def test_bad_timestamp_policies_are_one_message_everywhere(kw, match):
+    from eskf.io.validate import validate_chunks
+    from eskf.timestamps import TimestampPolicy
+
+    with pytest.raises(ValueError, match=match):
+        TimestampPolicy(**kw)
+    if "duplicates" not in kw:
+        with pytest.raises(ValueError, match=match):
+            eskf.Propagator(eskf.LocalFrame(), NOISE, **kw)
+    vkw = {("gap_threshold_s" if k == "gap_threshold" else k): v for k, v in kw.items()}
+    with pytest.raises(ValueError, match=match):
+        list(validate_chunks([], "imu.csv", **vkw))
+
+
+def test_gap_policy_actions(caplog):
+    import logging
+
+    from eskf.timestamps import TimestampPolicy
+
+    with pytest.raises(eskf.TimestampError, match="a gap"):
+        TimestampPolicy(gap_policy="error").report_gaps("a gap", index=None)
+    with caplog.at_level(logging.WARNING, logger="eskf"):
+        TimestampPolicy(gap_policy="warn").report_gaps("a gap")
+        TimestampPolicy(gap_policy="ignore").report_gaps("another gap")
+    assert [r.getMessage() for r in caplog.records] == ["a gap"]
+    pol = TimestampPolicy(gap_threshold=1)
+    assert pol.gap_threshold == 1.0 and isinstance(pol.gap_threshold, float)
+    with pytest.raises(AttributeError):
+        pol.gap_policy = "error"

@@ -71,6 +71,7 @@ import re
 from dataclasses import asdict, dataclass, field
 
 from eskf.errors import ConfigError, ConfigErrors
+from eskf.timestamps import FILE_DEFAULTS
 
 __all__ = [
     "Config",
@@ -85,8 +86,9 @@ __all__ = [
 ]
 
 FRAMES = ("local", "ecef", "inertial")
-GAP_POLICIES = ("error", "warn", "ignore")
-DUPLICATE_POLICIES = ("error", "drop")
+# the choices and the file defaults are eskf.timestamps' (the one owner of the timestamp policy)
+GAP_POLICIES = ("error", "warn", "ignore")  # = eskf.timestamps.GAP_POLICIES, the default first
+DUPLICATE_POLICIES = ("error", "drop")  # = eskf.timestamps.DUPLICATE_POLICIES, the default first
 INPUT_FORMATS = ("auto", "euroc", "csv", "rosbag", "broad")
 TIME_UNITS = ("s", "ms", "us", "µs", "ns")
 GYRO_UNITS = ("rad/s", "deg/s")
@@ -138,8 +140,15 @@ class PropagationConfig:
     phi: str = "expm"
     noise_inflation: float = 1.0
     gap_threshold: float | None = None
-    gap_policy: str = "error"
-    duplicates: str = "error"
+    gap_policy: str = FILE_DEFAULTS.gap_policy
+    duplicates: str = FILE_DEFAULTS.duplicates
+
+    def timestamp_policy(self, gap_threshold_s: float | None = None):
+        """This section's :class:`eskf.timestamps.TimestampPolicy` (``gap_threshold_s``: the
+        effective threshold, :meth:`Config.gap_threshold_s`)."""
+        from eskf.timestamps import TimestampPolicy
+
+        return TimestampPolicy(duplicates=self.duplicates, gap_threshold=gap_threshold_s, gap_policy=self.gap_policy)
 
 
 @dataclass(frozen=True)
@@ -528,9 +537,11 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         gap_threshold=errs(
             _number, p.get("gap_threshold"), "propagation.gap_threshold", src, positive=True, allow_none=True
         ),
-        gap_policy=errs(_choice, p.get("gap_policy", "error"), GAP_POLICIES, "propagation.gap_policy", src, default="error"),
+        gap_policy=errs(_choice, p.get("gap_policy", FILE_DEFAULTS.gap_policy), GAP_POLICIES, "propagation.gap_policy",
+                        src, default=FILE_DEFAULTS.gap_policy),
         duplicates=errs(
-            _choice, p.get("duplicates", "error"), DUPLICATE_POLICIES, "propagation.duplicates", src, default="error"
+            _choice, p.get("duplicates", FILE_DEFAULTS.duplicates), DUPLICATE_POLICIES, "propagation.duplicates", src,
+            default=FILE_DEFAULTS.duplicates,
         ),
     )
 

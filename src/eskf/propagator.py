@@ -38,11 +38,13 @@ from ._checks import (
 )
 from ._threads import single_threaded_blas
 from .discretize import QD_METHODS, discretize, phi_order
-from .errors import ArgumentError, CoverageError, TimestampError
+from .errors import ArgumentError, CoverageError
 from .health import CovarianceHealth, check_covariance
 from .integrators import INTEGRATORS, integrate_step
 from .noise import ImuNoise
 from .state import IMU_DIM, NominalState, n_clones
+from .timestamps import ARRAY_DEFAULTS
+from .timestamps import GAP_POLICIES as _TIMESTAMP_GAP_POLICIES
 
 __all__ = [
     "Propagator",
@@ -113,7 +115,7 @@ def sample_stencil(sample_model: str) -> Stencil:
     except (KeyError, TypeError):
         raise ArgumentError(f"unknown sample_model {sample_model!r}; expected one of {SAMPLE_MODELS}") from None
 BACKENDS = ("auto", "numba", "reference")
-GAP_POLICIES = ("warn", "error", "ignore")
+GAP_POLICIES = _TIMESTAMP_GAP_POLICIES  # the owner: eskf.timestamps
 
 
 class KernelParams(NamedTuple):
@@ -390,11 +392,15 @@ class Propagator:
         Inputs between samples (see :mod:`eskf.integrators`): a cubic through the four
         neighbouring point samples (linear when a call has fewer than four samples), linear
         between two samples, or a zero-order hold. See :attr:`stencil` for streaming callers.
-    gap_threshold : float or None
+    gap_threshold : float or None, default None
         Intervals longer than this [s] are gaps (``None``: never).
-    gap_policy : {"warn", "error", "ignore"}
+    gap_policy : {"warn", "error", "ignore"}, default "warn"
         ``"warn"`` logs a warning on the ``"eskf"`` logger, ``"error"`` raises
-        :class:`~eskf.errors.TimestampError`.
+        :class:`~eskf.errors.TimestampError`, ``"ignore"`` only counts. Samples with a repeated
+        stamp are dropped and counted (``PropagationResult.n_duplicates``). These are the library's
+        array defaults, :data:`eskf.timestamps.ARRAY_DEFAULTS`; a configuration file defaults to
+        ``"error"`` (:data:`eskf.timestamps.FILE_DEFAULTS`, and why the two differ). The policy is
+        kept as :attr:`timestamps`.
     extrapolation_limit : float, default 0.0
         How far [s] ``state.t`` may lie before the first sample or ``t_end`` after the last; the
         end sample is held over that span. Beyond it :class:`~eskf.errors.CoverageError` is raised.
@@ -437,10 +443,7 @@ class Propagator:
         phi_order(phi)  # raises for an unknown name
         if sample_model not in SAMPLE_MODELS:
             raise ArgumentError(f"unknown sample_model {sample_model!r}; expected one of {SAMPLE_MODELS}")
-        if gap_policy not in GAP_POLICIES:
-            raise ArgumentError(f"unknown gap_policy {gap_policy!r}; expected one of {GAP_POLICIES}")
-        if gap_threshold is not None and not gap_threshold > 0:
-            raise ArgumentError(f"gap_threshold must be > 0 s or None, got {gap_threshold!r}")
+        timestamps = ARRAY_DEFAULTS.replace(gap_threshold=gap_threshold, gap_policy=gap_policy)  # validates
         if not extrapolation_limit >= 0:
             raise ArgumentError(f"extrapolation_limit must be >= 0 s, got {extrapolation_limit!r}")
         self.frame = frame
@@ -449,6 +452,9 @@ class Propagator:
         self.discretization = discretization
         self.phi = phi
         self.sample_model = sample_model
+        #: The timestamp policy (:class:`eskf.timestamps.TimestampPolicy`): duplicates dropped and
+        #: counted, gaps as ``gap_threshold`` / ``gap_policy`` (the library's array defaults).
+        self.timestamps = timestamps
         self.gap_threshold = gap_threshold
         self.gap_policy = gap_policy
         self.extrapolation_limit = float(extrapolation_limit)
@@ -531,13 +537,11 @@ class Propagator:
     def _report_gaps(self, tau, n_gaps: int, i: int):
         if self.gap_policy == "ignore":
             return
-        msg = (
+        self.timestamps.report_gaps(
             f"{n_gaps} IMU gap(s) longer than {self.gap_threshold} s; the longest is "
-            f"{tau[i + 1] - tau[i]:.6g} s from t={float(tau[i])!r} to t={float(tau[i + 1])!r} s"
+            f"{tau[i + 1] - tau[i]:.6g} s from t={float(tau[i])!r} to t={float(tau[i + 1])!r} s",
+            index=None,
         )
-        if self.gap_policy == "error":
-            raise TimestampError(msg, index=None)
-        logger.warning(msg)
 
     def _prepare(self, state_t, t_end, t, omega_m, accel_m, extrapolation_limit):
         """Validated nodes and inputs: ``(tau, U0, Um, U1, n_used, n_dup, n_gaps, max_dt)``.

@@ -15,6 +15,7 @@ import numpy as np
 
 from eskf.errors import InputError
 from eskf.io._common import ImuChunk
+from eskf.timestamps import FILE_DEFAULTS, TimestampPolicy
 
 __all__ = ["validate_chunks", "StreamCounters", "RATE_LIMITS_HZ", "MAX_GYRO", "MAX_ACCEL"]
 
@@ -47,9 +48,9 @@ class StreamCounters:
 def validate_chunks(
     chunks: Iterable[ImuChunk],
     path: str,
-    duplicates: str = "error",
+    duplicates: str = FILE_DEFAULTS.duplicates,
     gap_threshold_s: float | None = None,
-    gap_policy: str = "error",
+    gap_policy: str = FILE_DEFAULTS.gap_policy,
     time_unit: str = "ns",
     counters: StreamCounters | None = None,
     max_gyro: float = MAX_GYRO,
@@ -63,15 +64,16 @@ def validate_chunks(
         The reader's chunks.
     path : str
         Source file, for messages.
-    duplicates : {"error", "drop"}
+    duplicates : {"error", "drop"}, default "error"
         A repeated time stamp is an error, or the later sample is dropped and counted: as a
         duplicate if its values equal those of the kept sample, else as a *conflict*
         (``counters.n_conflicts``, logged with the first line; the first sample is kept).
     gap_threshold_s : float or None
         A time step larger than this [s] is a gap.
-    gap_policy : str
-        ``"error"`` raises :class:`InputError` at the first gap; any other value only counts
-        (the propagator applies its own policy).
+    gap_policy : {"error", "warn", "ignore"}, default "error"
+        ``"error"`` raises :class:`InputError` at the first gap; the others only count here (the
+        propagator applies its own policy). The defaults are the file defaults of
+        :data:`eskf.timestamps.FILE_DEFAULTS` (the config's), which also validates the choices.
     time_unit : str
         The unit the time stamps were read in (named in the time-unit diagnostic).
     counters : StreamCounters, optional
@@ -87,8 +89,7 @@ def validate_chunks(
         ``gap_policy="error"``, an implausible sample rate (wrong time unit), or a non-finite
         or physically implausible sample (beyond ``max_gyro``/``max_accel``).
     """
-    if duplicates not in ("error", "drop"):
-        raise ValueError(f"duplicates must be 'error' or 'drop', got {duplicates!r}")
+    policy = TimestampPolicy(duplicates=duplicates, gap_threshold=gap_threshold_s, gap_policy=gap_policy)  # validates
     c = counters if counters is not None else StreamCounters()
     last_t: int | None = None
     last_line: int | None = None
@@ -135,7 +136,7 @@ def validate_chunks(
             )
         dup = d == 0
         if dup.any():
-            if duplicates == "error":
+            if policy.duplicates == "error":
                 k = int(np.argmax(dup))
                 prev_vals = last_vals if (last_t is not None and k == 0) else None
                 j = k if last_t is not None else k + 1  # index of the offending sample in ch
@@ -187,7 +188,7 @@ def validate_chunks(
             gaps = d > gap_ns
             if gaps.any():
                 k = int(np.argmax(gaps))
-                if gap_policy == "error":
+                if policy.gap_policy == "error":
                     raise InputError(
                         f"gap of {d[k] * 1e-9:.6f} s before this sample; expected steps <= "
                         f"{gap_threshold_s:g} s (propagation.gap_threshold / gap_policy)",
