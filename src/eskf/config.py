@@ -471,12 +471,7 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         errs.add("<root>", f"expected a mapping, got {type(data).__name__}")
         errs.raise_if_any()
     if "imu" not in data and "gyroscope_noise_density" in data:
-        for k in data:
-            if k not in KALIBR_FILE_KEYS:
-                errs.add(k, "unknown key in a Kalibr imu.yaml")
-        imu = _parse_imu(data, src, errs, prefix="")
-        errs.raise_if_any()
-        return Config(imu=imu, source=src)
+        return _parse_kalibr_file(data, src, errs)
     top = ("imu", "model", "propagation", "initial_state", "input")
     for k in data:
         if k not in top:
@@ -487,6 +482,26 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
     else:
         imu = _parse_imu(_section(data, "imu", _IMU_KEYS, src, errs), src, errs)
 
+    model = _parse_model(data, src, errs)
+    prop = _parse_propagation(data, src, errs)
+    init = _parse_initial_state(data, src, errs)
+    inp = _parse_input(data, src, errs)
+    errs.raise_if_any()
+    return Config(imu=imu, model=model, propagation=prop, initial_state=init, input=inp, source=src)
+
+
+def _parse_kalibr_file(data: dict, src: str, errs: _Errors) -> Config:
+    """A Kalibr ``imu.yaml`` (the noise densities at the top level): its keys only."""
+    for k in data:
+        if k not in KALIBR_FILE_KEYS:
+            errs.add(k, "unknown key in a Kalibr imu.yaml")
+    imu = _parse_imu(data, src, errs, prefix="")
+    errs.raise_if_any()
+    return Config(imu=imu, source=src)
+
+
+def _parse_model(data: dict, src: str, errs: _Errors) -> ModelConfig:
+    """The ``model`` section: frame, gravity (vector, magnitude or ``wgs84``), Earth rate."""
     m = _section(data, "model", ("frame", "gravity", "earth_rate"), src, errs)
     frame = errs(_choice, m.get("frame", "local"), FRAMES, "model.frame", src, default="local")
     g = m.get("gravity", "wgs84" if frame != "local" else (0.0, 0.0, -9.81))
@@ -508,7 +523,11 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         gravity=g,
         earth_rate=errs(_number, m.get("earth_rate", 7.292115e-5), "model.earth_rate", src, nonneg=True, default=7.292115e-5),
     )
+    return model
 
+
+def _parse_propagation(data: dict, src: str, errs: _Errors) -> PropagationConfig:
+    """The ``propagation`` section: integrator, discretisation, ``phi``, noise inflation and the file timestamp policy."""
     from eskf.discretize import PHI_METHODS, QD_METHODS, phi_order
     from eskf.integrators import INTEGRATORS
 
@@ -544,7 +563,11 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
             default=FILE_DEFAULTS.duplicates,
         ),
     )
+    return prop
 
+
+def _parse_initial_state(data: dict, src: str, errs: _Errors) -> InitialStateConfig:
+    """The ``initial_state`` section: biases, velocity, position, attitude (unit), 1σ per block, static limits."""
     s = _section(
         data,
         "initial_state",
@@ -599,7 +622,11 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         static_max_gyro_std=pos("static_max_gyro_std"),
         static_max_accel_std=pos("static_max_accel_std"),
     )
+    return init
 
+
+def _parse_input(data: dict, src: str, errs: _Errors) -> InputConfig:
+    """The ``input`` section: reader format, columns, units, delimiter, topic, plausibility limits."""
     i = _section(
         data,
         "input",
@@ -639,8 +666,7 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
             _number, i.get("max_accel", d_in.max_accel), "input.max_accel", src, positive=True, default=d_in.max_accel
         ),
     )
-    errs.raise_if_any()
-    return Config(imu=imu, model=model, propagation=prop, initial_state=init, input=inp, source=src)
+    return inp
 
 
 #: Configuration files larger than this are refused (a YAML config is a few kB; this also stops
