@@ -221,43 +221,78 @@ def propagate_stream(
     NonFiniteStateError
         If the state or covariance becomes non-finite (names the sample's time and line).
     """
-    from eskf.errors import CoverageError, NonFiniteError, TimestampError
-
     wall0 = time.perf_counter()
     if every < 1:
         raise ValueError("every must be >= 1")
-    epoch = int(t0_ns)
-    summ = StreamSummary(t0_ns=epoch)
-    state = state0.replace(t=0.0)
-    P = np.array(P0, dtype=float)
     if covariance not in ("diag", "pp", "full"):
         raise ValueError(f"covariance must be 'diag', 'pp' or 'full', got {covariance!r}")
-    hist_mode = covariance
-    if at_ns is not None:
-        at_ns = np.asarray(at_ns, dtype=np.int64)
-        mask = at_ns >= epoch
-        if t1_ns is not None:
-            mask &= at_ns <= int(t1_ns)
-        at_ns = np.unique(at_ns[mask])
-        at_ptr = 0
-    node_count = 0
-    emitted_start = False
-    carry: ImuChunk | None = None  # set once the start is inside the stream
-    done = False
-    last_sample_ns: int | None = None
-    span = None if t1_ns is None else max(1, int(t1_ns) - epoch)
-    stencil = sample_stencil(getattr(propagator, "sample_model", "cubic"))
-    # samples of one block call: the block, the stencil's context before its start and after its end
-    # (the end is a sample); the next call starts ``block`` samples on
-    n_call = block + stencil.before + stencil.after - 1
+    run = _StreamRun(propagator, state0, P0, t0_ns, t1_ns, every, at_ns, covariance, on_output, progress, block,
+                     path, fraction_at)
+    for ch in chunks:
+        if not run.take(ch):
+            break
+    summ = run.finish()
+    summ.wall_s = time.perf_counter() - wall0
+    return summ
 
-    def emit(t_ns, q, p, v, bg, ba, Pd, Pf, Ppp):
-        summ.n_outputs += len(t_ns)
-        if on_output is not None:
-            on_output(OutputBatch(t_ns, q, p, v, bg, ba, Pd, Pf, Ppp))
 
-    def emit_state(st, Pm, t_ns):
-        emit(
+class _StreamRun:
+    """One :func:`propagate_stream` call: what it carries from chunk to chunk, and its steps.
+
+    The steps, in stream order: :meth:`take` each chunk (first :meth:`_start`, which keeps the
+    stencil's samples at or before ``t0``; then :meth:`_trim_to_end` at ``t1`` and
+    :meth:`_run_full_blocks`), and :meth:`finish` (the last, shorter block and the coverage
+    checks). Each block call, :meth:`_run_block`, propagates over ``block`` samples plus the sample
+    model's stencil as context (``eskf.propagator.sample_stencil``; cubic: two samples at/before
+    the state time, two at/after the block's end), so the interpolation sees the same neighbours as
+    one call over the whole stream.
+    """
+
+    def __init__(self, propagator, state0, P0, t0_ns, t1_ns, every, at_ns, covariance, on_output, progress,
+                 block, path, fraction_at):
+        self.propagator = propagator
+        self.epoch = int(t0_ns)
+        self.summ = StreamSummary(t0_ns=self.epoch)
+        self.state = state0.replace(t=0.0)
+        self.P = np.array(P0, dtype=float)
+        self.t1_ns = t1_ns
+        self.every = every
+        self.covariance = covariance
+        self.on_output = on_output
+        self.progress = progress
+        self.block = block
+        self.path = path
+        self.fraction_at = fraction_at
+        self.at_ns = None
+        self.at_ptr = 0
+        if at_ns is not None:
+            at_ns = np.asarray(at_ns, dtype=np.int64)
+            mask = at_ns >= self.epoch
+            if t1_ns is not None:
+                mask &= at_ns <= int(t1_ns)
+            self.at_ns = np.unique(at_ns[mask])
+        self.node_count = 0
+        self.emitted_start = False
+        self.started = False  # the start is inside the stream
+        self.done = False
+        self.last_sample_ns: int | None = None
+        self.span = None if t1_ns is None else max(1, int(t1_ns) - self.epoch)
+        self.stencil = sample_stencil(getattr(propagator, "sample_model", "cubic"))
+        # samples of one block call: the block, the stencil's context before its start and after its
+        # end (the end is a sample); the next call starts ``block`` samples on
+        self.n_call = block + self.stencil.before + self.stencil.after - 1
+        self.pending: list[ImuChunk] = []  # samples at or before t0 while no chunk reaches past it
+        self.buf: ImuChunk | None = None  # samples not yet propagated over, with the stencil's context
+
+    # ------------------------------------------------------------------ outputs
+    def _emit(self, t_ns, q, p, v, bg, ba, Pd, Pf, Ppp):
+        self.summ.n_outputs += len(t_ns)
+        if self.on_output is not None:
+            self.on_output(OutputBatch(t_ns, q, p, v, bg, ba, Pd, Pf, Ppp))
+
+    def _emit_state(self, st, Pm, t_ns):
+        cov = self.covariance
+        self._emit(
             np.array([t_ns], dtype=np.int64),
             st.q[None].copy(),
             st.p[None].copy(),
@@ -265,167 +300,199 @@ def propagate_stream(
             st.bg[None].copy(),
             st.ba[None].copy(),
             np.diag(Pm)[None, :15].copy(),
-            Pm[None, :15, :15].copy() if covariance == "full" else None,
-            Pm[None, 12:15, 12:15].copy() if covariance != "diag" else None,
+            Pm[None, :15, :15].copy() if cov == "full" else None,
+            Pm[None, 12:15, 12:15].copy() if cov != "diag" else None,
         )
 
-    def propagate(blk, t_rel, *args, **kw):
+    def _report_progress(self, t_end_ns: int) -> None:
+        if self.progress is None:
+            return
+        if self.span is not None:
+            self.progress(min(1.0, (t_end_ns - self.epoch) / self.span))
+        else:
+            self.progress(None if self.fraction_at is None else self.fraction_at(t_end_ns))
+
+    # ------------------------------------------------------------------ one block
+    def _propagate(self, blk, t_rel, *args, **kw):
+        """``propagator.propagate(*args, **kw)``, a non-finite result named by its sample."""
+        from eskf.errors import CoverageError, NonFiniteError, TimestampError
+
         # non-finite results are detected below; numpy's overflow warnings would only add noise
         try:
             with np.errstate(all="ignore"):
-                res = propagator.propagate(*args, **kw)
+                res = self.propagator.propagate(*args, **kw)
         except ValueError as exc:  # eskf.errors.NonFiniteError (a ValueError) from the state
             if isinstance(exc, (TimestampError, CoverageError)) or not (
                 isinstance(exc, NonFiniteError) or "finite" in str(exc)
             ):
                 raise
             res = None  # the state could not even be formed: NaN/Inf inside the block
-        _check_finite(res, blk, t_rel, epoch, path)
+        _check_finite(res, blk, t_rel, self.epoch, self.path)
         return res
 
-    def run_block(blk: ImuChunk, t_end_ns: int, final: bool = False):
-        nonlocal state, P, node_count, at_ptr
-        t_rel = _rel(blk.t_ns, epoch)
-        t_end = (t_end_ns - epoch) * 1e-9
-        summ.n_used += int(((t_rel > state.t) & (blk.t_ns <= t_end_ns)).sum())
-        try:
-            if at_ns is None:
-                res = propagate(
-                    blk, t_rel, state, P, t_rel, blk.omega, blk.accel, t_end=t_end, return_history=hist_mode
-                )
-                h = res.history
-                nh = h.t.shape[0]
-                # nodes 1 .. nh-1 whose global index is a multiple of ``every``: a strided slice
-                # (views, no gather copies); the end node is appended on the final block
-                first = (-node_count) % every or every
-                sel = slice(first, nh, every)
-                n_sel = len(range(first, nh, every))
-                if final and (n_sel == 0 or (nh - 1 - first) % every != 0):
-                    sel = np.append(np.arange(first, nh, every), nh - 1)
-                    n_sel += 1
-                node_count += nh - 1
-                if n_sel:
-                    t_out = epoch + np.rint(h.t[sel] * 1e9).astype(np.int64)
-                    emit(
-                        t_out,
-                        h.q[sel],
-                        h.p[sel],
-                        h.v[sel],
-                        h.bg[sel],
-                        h.ba[sel],
-                        h.P_diag[sel],
-                        h.P[sel] if covariance == "full" else None,
-                        h.P_pp[sel] if covariance != "diag" else None,
-                    )
-                summ.n_gaps += res.n_gaps
-                state, P = res.state, res.P
-            else:
-                targets = []
-                while at_ptr < at_ns.size and at_ns[at_ptr] <= t_end_ns:
-                    targets.append(int(at_ns[at_ptr]))
-                    at_ptr += 1
-                for tg in targets + [t_end_ns]:
-                    tg_rel = (tg - epoch) * 1e-9
-                    if tg_rel > state.t:
-                        lo = max(int(np.searchsorted(t_rel, state.t, side="right")) - stencil.before, 0)
-                        hi = min(int(np.searchsorted(t_rel, tg_rel, side="left")) + stencil.after, t_rel.size)
-                        res = propagate(
-                            blk, t_rel, state, P, t_rel[lo:hi], blk.omega[lo:hi], blk.accel[lo:hi], t_end=tg_rel
-                        )
-                        summ.n_gaps += res.n_gaps
-                        state, P = res.state, res.P
-                    if tg in targets:
-                        emit_state(state, P, tg)
-        except (TimestampError, CoverageError) as exc:
-            raise InputError(
-                str(exc), file=path or None, line=int(blk.line[0])
-            ) from None
-        if progress is not None:
-            if span is not None:
-                progress(min(1.0, (t_end_ns - epoch) / span))
-            else:
-                progress(None if fraction_at is None else fraction_at(t_end_ns))
+    def _run_block(self, blk: ImuChunk, t_end_ns: int, final: bool = False) -> None:
+        """Propagate over ``blk`` up to ``t_end_ns``, emitting the outputs on the way."""
+        from eskf.errors import CoverageError, TimestampError
 
-    # Context kept around every propagator call so that the interpolation of the inputs sees the
-    # same neighbours as one call over the whole stream: the sample model's stencil
-    # (eskf.propagator.sample_stencil; cubic: two samples at/before the state time, two at/after
-    # t_end). A block call spans ``block`` samples plus that context.
-    pending: list[ImuChunk] = []
-    buf: ImuChunk | None = None
-    for ch in chunks:
-        if done:
-            summ.n_after += len(ch)
-            continue
-        if not len(ch):
-            continue
-        last_sample_ns = int(ch.t_ns[-1])
-        if buf is None:
-            k = int(np.searchsorted(ch.t_ns, epoch, side="right"))  # samples <= t0
-            if k == 0 and not pending:
-                raise InputError(
-                    f"start time {ns_to_seconds_str(epoch)} s is before the first IMU sample "
-                    f"({ns_to_seconds_str(int(ch.t_ns[0]))} s); expected a start inside the stream",
-                    file=path or None,
-                    line=int(ch.line[0]),
+        t_rel = _rel(blk.t_ns, self.epoch)
+        self.summ.n_used += int(((t_rel > self.state.t) & (blk.t_ns <= t_end_ns)).sum())
+        try:
+            if self.at_ns is None:
+                self._block_every(blk, t_rel, (t_end_ns - self.epoch) * 1e-9, final)
+            else:
+                self._block_at(blk, t_rel, t_end_ns)
+        except (TimestampError, CoverageError) as exc:
+            raise InputError(str(exc), file=self.path or None, line=int(blk.line[0])) from None
+        self._report_progress(t_end_ns)
+
+    def _block_every(self, blk, t_rel, t_end: float, final: bool) -> None:
+        """One call with the node history; the nodes whose global index is a multiple of ``every``."""
+        cov, every = self.covariance, self.every
+        res = self._propagate(
+            blk, t_rel, self.state, self.P, t_rel, blk.omega, blk.accel, t_end=t_end, return_history=cov
+        )
+        h = res.history
+        nh = h.t.shape[0]
+        # nodes 1 .. nh-1 whose global index is a multiple of ``every``: a strided slice
+        # (views, no gather copies); the end node is appended on the final block
+        first = (-self.node_count) % every or every
+        sel = slice(first, nh, every)
+        n_sel = len(range(first, nh, every))
+        if final and (n_sel == 0 or (nh - 1 - first) % every != 0):
+            sel = np.append(np.arange(first, nh, every), nh - 1)
+            n_sel += 1
+        self.node_count += nh - 1
+        if n_sel:
+            t_out = self.epoch + np.rint(h.t[sel] * 1e9).astype(np.int64)
+            self._emit(
+                t_out,
+                h.q[sel],
+                h.p[sel],
+                h.v[sel],
+                h.bg[sel],
+                h.ba[sel],
+                h.P_diag[sel],
+                h.P[sel] if cov == "full" else None,
+                h.P_pp[sel] if cov != "diag" else None,
+            )
+        self.summ.n_gaps += res.n_gaps
+        self.state, self.P = res.state, res.P
+
+    def _block_at(self, blk, t_rel, t_end_ns: int) -> None:
+        """One call per ``--at`` time inside the block (with the stencil's samples), then to its end."""
+        at_ns = self.at_ns
+        targets = []
+        while self.at_ptr < at_ns.size and at_ns[self.at_ptr] <= t_end_ns:
+            targets.append(int(at_ns[self.at_ptr]))
+            self.at_ptr += 1
+        st = self.stencil
+        for tg in targets + [t_end_ns]:
+            tg_rel = (tg - self.epoch) * 1e-9
+            if tg_rel > self.state.t:
+                lo = max(int(np.searchsorted(t_rel, self.state.t, side="right")) - st.before, 0)
+                hi = min(int(np.searchsorted(t_rel, tg_rel, side="left")) + st.after, t_rel.size)
+                res = self._propagate(
+                    blk, t_rel, self.state, self.P, t_rel[lo:hi], blk.omega[lo:hi], blk.accel[lo:hi], t_end=tg_rel
                 )
-            pre = concat_chunks(pending + [ch.slice(slice(0, k))])
-            if k == len(ch):
-                keep_n = min(stencil.before, len(pre))
-                summ.n_before += len(pre) - keep_n
-                pending = [pre.slice(slice(len(pre) - keep_n, None))]
-                continue
-            keep_n = min(stencil.before, len(pre))
-            summ.n_before += len(pre) - keep_n
-            buf = concat_chunks([pre.slice(slice(len(pre) - keep_n, None)), ch.slice(slice(k, None))])
-            pending = []
-            summ.n_used += 1
-            carry = buf
-            if not emitted_start:
-                if at_ns is None or (at_ns.size and at_ns[0] == epoch):
-                    if at_ns is not None:
-                        at_ptr += 1
-                    emit_state(state, P, epoch)
-                emitted_start = True
+                self.summ.n_gaps += res.n_gaps
+                self.state, self.P = res.state, res.P
+            if tg in targets:
+                self._emit_state(self.state, self.P, tg)
+
+    # ------------------------------------------------------------------ the stream
+    def take(self, ch: ImuChunk) -> bool:
+        """Consume one chunk; ``False`` once the end time is reached (the rest is not needed)."""
+        if self.done:
+            self.summ.n_after += len(ch)
+            return True
+        if not len(ch):
+            return True
+        self.last_sample_ns = int(ch.t_ns[-1])
+        if self.buf is None:
+            if not self._start(ch):
+                return True
         else:
-            buf = concat_chunks([buf, ch])
-        if t1_ns is not None:
-            k = int(np.searchsorted(buf.t_ns, t1_ns, side="left"))  # first sample >= t1
-            if k + stencil.after <= len(buf):
-                summ.n_after += len(buf) - (k + stencil.after)
-                buf = buf.slice(slice(0, k + stencil.after))
-                done = True
-        while len(buf) >= n_call:
-            sub = buf.slice(slice(0, n_call))
-            t_end_ns = int(sub.t_ns[n_call - stencil.after])
-            if t1_ns is not None and t_end_ns >= t1_ns:
+            self.buf = concat_chunks([self.buf, ch])
+        if self.t1_ns is not None:
+            self._trim_to_end()
+        self._run_full_blocks()
+        return not self.done
+
+    def _start(self, ch: ImuChunk) -> bool:
+        """Look for the start time ``t0`` in ``ch``; ``True`` once the buffer starts there (with
+        the stencil's samples at or before it), ``False`` while every sample is at or before it."""
+        epoch = self.epoch
+        k = int(np.searchsorted(ch.t_ns, epoch, side="right"))  # samples <= t0
+        if k == 0 and not self.pending:
+            raise InputError(
+                f"start time {ns_to_seconds_str(epoch)} s is before the first IMU sample "
+                f"({ns_to_seconds_str(int(ch.t_ns[0]))} s); expected a start inside the stream",
+                file=self.path or None,
+                line=int(ch.line[0]),
+            )
+        pre = concat_chunks(self.pending + [ch.slice(slice(0, k))])
+        keep_n = min(self.stencil.before, len(pre))
+        self.summ.n_before += len(pre) - keep_n
+        if k == len(ch):
+            self.pending = [pre.slice(slice(len(pre) - keep_n, None))]
+            return False
+        self.buf = concat_chunks([pre.slice(slice(len(pre) - keep_n, None)), ch.slice(slice(k, None))])
+        self.pending = []
+        self.summ.n_used += 1
+        self.started = True
+        if not self.emitted_start:
+            if self.at_ns is None or (self.at_ns.size and self.at_ns[0] == epoch):
+                if self.at_ns is not None:
+                    self.at_ptr += 1
+                self._emit_state(self.state, self.P, epoch)
+            self.emitted_start = True
+        return True
+
+    def _trim_to_end(self) -> None:
+        """Drop the samples beyond the stencil after ``t1`` (counted), once the buffer reaches it."""
+        buf, after = self.buf, self.stencil.after
+        k = int(np.searchsorted(buf.t_ns, self.t1_ns, side="left"))  # first sample >= t1
+        if k + after <= len(buf):
+            self.summ.n_after += len(buf) - (k + after)
+            self.buf = buf.slice(slice(0, k + after))
+            self.done = True
+
+    def _run_full_blocks(self) -> None:
+        """Propagate every whole block call the buffer holds (ending before ``t1``)."""
+        n_call = self.n_call
+        while len(self.buf) >= n_call:
+            sub = self.buf.slice(slice(0, n_call))
+            t_end_ns = int(sub.t_ns[n_call - self.stencil.after])
+            if self.t1_ns is not None and t_end_ns >= self.t1_ns:
                 break
-            run_block(sub, t_end_ns)
-            buf = buf.slice(slice(block, None))
-        if done:
-            break
-    if buf is not None and t1_ns is not None and not done:
-        k = int(np.searchsorted(buf.t_ns, t1_ns, side="left"))
-        done = k < len(buf)
-    if buf is not None and (done or t1_ns is None):
-        t_end_ns = int(t1_ns) if t1_ns is not None else int(buf.t_ns[-1])
-        if t_end_ns > epoch + int(round(state.t * 1e9)) or (at_ns is None and node_count == 0):
-            run_block(buf, t_end_ns, final=True)
-    if carry is None:
-        last = ns_to_seconds_str(last_sample_ns) if last_sample_ns is not None else "?"
-        raise InputError(
-            f"start time {ns_to_seconds_str(epoch)} s is after the last IMU sample ({last} s); "
-            "expected a start inside the stream",
-            file=path or None,
-        )
-    if t1_ns is not None and not done:
-        last = ns_to_seconds_str(last_sample_ns) if last_sample_ns is not None else "?"
-        raise InputError(
-            f"end time {ns_to_seconds_str(int(t1_ns))} s is after the last IMU sample ({last} s); "
-            "expected --to inside the stream",
-            file=path or None,
-        )
-    summ.t_end_ns = epoch + int(round(state.t * 1e9))
-    summ.final_state = state
-    summ.final_P = P
-    summ.wall_s = time.perf_counter() - wall0
-    return summ
+            self._run_block(sub, t_end_ns)
+            self.buf = self.buf.slice(slice(self.block, None))
+
+    def finish(self) -> StreamSummary:
+        """The last block (to ``t1`` or the last sample), the coverage checks, and the summary."""
+        buf, t1_ns, epoch = self.buf, self.t1_ns, self.epoch
+        if buf is not None and t1_ns is not None and not self.done:
+            k = int(np.searchsorted(buf.t_ns, t1_ns, side="left"))
+            self.done = k < len(buf)
+        if buf is not None and (self.done or t1_ns is None):
+            t_end_ns = int(t1_ns) if t1_ns is not None else int(buf.t_ns[-1])
+            if t_end_ns > epoch + int(round(self.state.t * 1e9)) or (self.at_ns is None and self.node_count == 0):
+                self._run_block(buf, t_end_ns, final=True)
+        last = ns_to_seconds_str(self.last_sample_ns) if self.last_sample_ns is not None else "?"
+        if not self.started:
+            raise InputError(
+                f"start time {ns_to_seconds_str(epoch)} s is after the last IMU sample ({last} s); "
+                "expected a start inside the stream",
+                file=self.path or None,
+            )
+        if t1_ns is not None and not self.done:
+            raise InputError(
+                f"end time {ns_to_seconds_str(int(t1_ns))} s is after the last IMU sample ({last} s); "
+                "expected --to inside the stream",
+                file=self.path or None,
+            )
+        summ = self.summ
+        summ.t_end_ns = epoch + int(round(self.state.t * 1e9))
+        summ.final_state = self.state
+        summ.final_P = self.P
+        return summ
