@@ -187,224 +187,30 @@ class DelimitedImuStream(ImuStream):
         block parses that way, else row by row in Python, which is the reference behaviour
         (junk rows, error messages); all three give the same values.
         """
-        path = self.path
-        try:
-            size = os.path.getsize(path)
-            fh = open(path, "rb")
-        except FileNotFoundError:
-            raise InputError("file not found; expected an IMU recording", file=path) from None
-        except IsADirectoryError:
-            raise InputError("is a directory; expected an IMU file", file=path) from None
-        except OSError as exc:
-            raise InputError(f"cannot open: {exc.strerror}", file=path) from None
+        fh, size = _open_text(self.path)
         self.junk = []
-        delim = self.delimiter
-        cols = self.columns
-        ti = cols[0]
-        vi = cols[1:]
-        nf = self.n_fields
-        need = nf if nf is not None else max(cols) + 1
-        unit = self.time_unit
-        fast_int = unit == "ns"
-        comment = self.comment.encode() if self.comment else None
-        pending: list[tuple[JunkRow, InputError]] = []
-        first_junk: list[InputError] = []  # non-strict: why the first junk row is junk
-        t_buf: list[int] = []
-        v_buf: list[list[float]] = []
-        l_buf: list[int] = []
-        segs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        n_segs = 0
-        consumed = 0
+        parse = _BlockParser(self, chunk_size)
         n_rows = 0
-        lineno = 0
-
-        kern = None
-        if nf is not None and _fast_delim(delim) and (comment is None or len(comment) == 1):
-            k = fast_kernels()
-            kern = k[0] if k is not None else None
-        udig = {"ns": 0, "us": 3, "µs": 3, "ms": 6, "s": 9}.get(unit, -1)
-        if udig < 0:
-            kern = None
-        if kern is not None:
-            roles = np.full(nf, -1, dtype=np.int64)
-            for slot, ci in enumerate(cols):
-                roles[ci] = slot
-            d_byte = ord(delim)
-            c_byte = comment[0] if comment is not None else -1
-        block = int(min(1 << 19, max(1 << 16, chunk_size * 128)))  # bytes per read: bounds the working set
-
-        def slow_line(raw: bytes, lineno: int) -> None:
-            # the reference per-row path
-            text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
-            fields = text.split(delim)
-            try:
-                if len(fields) < need or (nf is not None and len(fields) != nf):
-                    raise ValueError
-                tok = fields[ti]
-                t = int(tok) if (fast_int and tok.isascii() and tok.isdigit() and len(tok) < 19) else parse_time_ns(tok, unit)
-                vals = [parse_float(fields[i]) for i in vi]
-            except (ValueError, IndexError):
-                reason, col, msg = self._classify(text, fields)
-                jr = JunkRow(lineno, reason, text[:80])
-                if self.strict and reason == "bad time":
-                    # a complete numeric row whose time does not parse in the unit: not junk
-                    raise InputError(msg, file=path, line=lineno, column=col) from None
-                if self.strict:
-                    pending.append((jr, InputError(msg, file=path, line=lineno, column=col)))
-                else:
-                    if not self.junk:
-                        first_junk[:] = [InputError(msg, file=path, line=lineno, column=col)]
-                    self.junk.append(jr)
-                return
-            if pending:
-                raise pending[0][1]
-            t_buf.append(t)
-            v_buf.append(vals)
-            l_buf.append(lineno)
-
-        def flush_lists() -> None:
-            nonlocal t_buf, v_buf, l_buf, n_segs
-            if t_buf:
-                segs.append(
-                    (
-                        np.array(t_buf, dtype=np.int64),
-                        np.array(v_buf, dtype=np.float64).reshape(-1, 6),
-                        np.array(l_buf, dtype=np.int64),
-                    )
-                )
-                n_segs += len(t_buf)
-                t_buf, v_buf, l_buf = [], [], []
-
-        def take(n: int):
-            nonlocal segs, n_segs
-            flush_lists()
-            if len(segs) == 1:
-                t, v, ln = segs[0]
-            else:
-                t = np.concatenate([s[0] for s in segs])
-                v = np.concatenate([s[1] for s in segs])
-                ln = np.concatenate([s[2] for s in segs])
-            segs = [(t[n:], v[n:], ln[n:])] if n < len(t) else []
-            n_segs = len(t) - n
-            return t[:n], v[:n], ln[:n]
-
         with fh:
-            if fh.read(3) == UTF8_BOM:  # spreadsheet exports start with a byte-order mark
-                consumed += 3
-            else:
-                fh.seek(0)
-            while lineno < self.header_lines:
-                raw = fh.readline(MAX_LINE_BYTES + 1)
-                if not raw:
-                    break
-                if len(raw) > MAX_LINE_BYTES:
-                    raise InputError(
-                        f"line longer than {MAX_LINE_BYTES} bytes; expected a text IMU file", file=path, line=lineno + 1
-                    )
-                lineno += 1
-                consumed += len(raw)
-            leftover = b""
-            eof = False
-            while not eof:
-                blk = fh.read(block)
-                if blk:
-                    data = leftover + blk
-                    cut = data.rfind(b"\n") + 1
-                    if cut == 0:
-                        if len(data) > MAX_LINE_BYTES:
-                            raise InputError(
-                                f"line longer than {MAX_LINE_BYTES} bytes; expected a text IMU file",
-                                file=path,
-                                line=lineno + 1,
-                            )
-                        leftover = data
-                        continue
-                    data, leftover = data[:cut], data[cut:]
-                else:
-                    eof = True
-                    data, leftover = leftover, b""
-                    if not data:
-                        break
-                consumed += len(data)
-                n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
-                pos = 0
-                end = len(data)
-                if kern is not None:
-                    buf = np.frombuffer(data, dtype=np.uint8)
-                    t_out = np.empty(n_lines, np.int64)
-                    v_out = np.empty((n_lines, 6), np.float64)
-                    l_out = np.empty(n_lines, np.int64)
-                    n_out = 0
-                    misses = 0
-                    while pos < end:
-                        got, pos, used = kern(
-                            buf, pos, end, nf, d_byte, c_byte, roles, udig, t_out, v_out, l_out, n_out, lineno
-                        )
-                        lineno += used
-                        if got:
-                            if pending:
-                                raise pending[0][1]
-                            flush_lists()
-                            segs.append((t_out[n_out : n_out + got], v_out[n_out : n_out + got], l_out[n_out : n_out + got]))
-                            n_segs += got
-                            n_out += got
-                        if pos >= end:
-                            break
-                        misses += 1
-                        if misses > 32:
-                            break
-                        nl = data.find(b"\n", pos)
-                        nxt = end if nl < 0 else nl + 1
-                        lineno += 1
-                        if comment is None or not data.startswith(comment, pos):
-                            slow_line(data[pos:nxt], lineno)
-                        pos = nxt
-                if pos < end:
-                    rest = data[pos:] if pos else data
-                    got = self._loadtxt_block(rest, lineno, comment)
-                    if got is not None:
-                        if pending and len(got[0]):
-                            raise pending[0][1]
-                        flush_lists()
-                        segs.append(got)
-                        n_segs += len(got[0])
-                        lineno += rest.count(b"\n") + (0 if rest.endswith(b"\n") else 1)
-                    else:
-                        pieces = rest.split(b"\n")
-                        if rest.endswith(b"\n"):
-                            pieces.pop()
-                        for raw in pieces:
-                            lineno += 1
-                            if comment is not None and raw.startswith(comment):
-                                continue
-                            slow_line(raw, lineno)
-                while n_segs + len(t_buf) >= chunk_size:
+            parse.skip_header(fh)
+            for data in parse.blocks(fh):
+                parse.rows(data)
+                while parse.n_buffered >= chunk_size:
                     n_rows += chunk_size
-                    self.progress = consumed / size if size else 1.0
-                    yield self._make_chunk(*take(chunk_size))
-        self.junk.extend(jr for jr, _ in pending)
-        if n_segs + len(t_buf):
-            n_left = n_segs + len(t_buf)
+                    self.progress = parse.consumed / size if size else 1.0
+                    yield self._make_chunk(*parse.take(chunk_size))
+        self.junk.extend(jr for jr, _ in parse.pending)
+        if parse.n_buffered:
+            n_left = parse.n_buffered
             n_rows += n_left
             self.progress = 1.0
-            yield self._make_chunk(*take(n_left))
+            yield self._make_chunk(*parse.take(n_left))
         self.progress = 1.0
         self.n_rows = n_rows
         if n_rows == 0:
-            if lineno == 0:
-                raise InputError("file is empty; expected a header and data rows", file=path)
-            if lineno <= self.header_lines or not self.junk:
-                raise InputError("no data rows (header only); expected IMU samples", file=path)
-            why = pending[0][1] if pending else (first_junk[0] if first_junk else None)
-            first = f"; first: {why.message}" if why is not None else ""
-            raise InputError(
-                f"no valid data rows ({summarize_junk(self.junk)}){first}",
-                file=path,
-                line=self.junk[0].line,
-                column=why.column if why is not None else None,
-            )
+            parse.raise_no_rows()
         if self.junk and self.strict:
-            log.warning("%s: skipped trailing %s", path, summarize_junk(self.junk))
+            log.warning("%s: skipped trailing %s", self.path, summarize_junk(self.junk))
 
     def _loadtxt_block(self, data: bytes, lineno: int, comment: bytes | None):
         """Rows of ``data`` (whole lines) by ``numpy.loadtxt``, or None if any row needs the
@@ -479,6 +285,261 @@ class DelimitedImuStream(ImuStream):
         omega = vals[:, :3] * self.gyro_scale if self.gyro_scale != 1.0 else vals[:, :3].copy()
         accel = vals[:, 3:] * self.accel_scale if self.accel_scale != 1.0 else vals[:, 3:].copy()
         return ImuChunk(t_ns, omega, accel, line)
+
+
+def _open_text(path: str):
+    """``(binary file handle, size in bytes)``; an :class:`InputError` saying why it cannot be opened."""
+    try:
+        size = os.path.getsize(path)
+        fh = open(path, "rb")
+    except FileNotFoundError:
+        raise InputError("file not found; expected an IMU recording", file=path) from None
+    except IsADirectoryError:
+        raise InputError("is a directory; expected an IMU file", file=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot open: {exc.strerror}", file=path) from None
+    return fh, size
+
+
+class _BlockParser:
+    """The rows of one :meth:`DelimitedImuStream.chunks` pass, block by block of bytes.
+
+    Three parse tiers per block (:meth:`rows`): the compiled strict parser
+    (:meth:`_rows_compiled`), then ``numpy.loadtxt`` for the whole rest of the block, else the
+    reference per-row path (:meth:`_row`, junk rows and messages). Parsed rows collect in
+    segments (:meth:`_append`) until :meth:`take` hands out a chunk; non-data rows are held back
+    in :attr:`pending` (strict: an error if a data row follows) or recorded as junk.
+    """
+
+    def __init__(self, stream: DelimitedImuStream, chunk_size: int):
+        self.stream = stream
+        self.path = stream.path
+        self.delim = stream.delimiter
+        cols = stream.columns
+        self.ti = cols[0]
+        self.vi = cols[1:]
+        nf = stream.n_fields
+        self.nf = nf
+        self.need = nf if nf is not None else max(cols) + 1
+        self.unit = stream.time_unit
+        self.fast_int = self.unit == "ns"
+        comment = stream.comment.encode() if stream.comment else None
+        self.comment = comment
+        self.pending: list[tuple[JunkRow, InputError]] = []
+        self.first_junk: list[InputError] = []  # non-strict: why the first junk row is junk
+        self.t_buf: list[int] = []
+        self.v_buf: list[list[float]] = []
+        self.l_buf: list[int] = []
+        self.segs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.n_segs = 0
+        self.consumed = 0
+        self.lineno = 0
+        kern = None
+        if nf is not None and _fast_delim(self.delim) and (comment is None or len(comment) == 1):
+            k = fast_kernels()
+            kern = k[0] if k is not None else None
+        self.udig = {"ns": 0, "us": 3, "µs": 3, "ms": 6, "s": 9}.get(self.unit, -1)
+        if self.udig < 0:
+            kern = None
+        self.kern = kern
+        if kern is not None:
+            self.roles = np.full(nf, -1, dtype=np.int64)
+            for slot, ci in enumerate(cols):
+                self.roles[ci] = slot
+            self.d_byte = ord(self.delim)
+            self.c_byte = comment[0] if comment is not None else -1
+        self.block = int(min(1 << 19, max(1 << 16, chunk_size * 128)))  # bytes per read: bounds the working set
+
+    @property
+    def n_buffered(self) -> int:
+        """Rows parsed and not yet handed out."""
+        return self.n_segs + len(self.t_buf)
+
+    # ------------------------------------------------------------------ bytes
+    def _line_too_long(self, line: int) -> InputError:
+        return InputError(f"line longer than {MAX_LINE_BYTES} bytes; expected a text IMU file", file=self.path, line=line)
+
+    def skip_header(self, fh) -> None:
+        """Skip a UTF-8 byte-order mark (spreadsheet exports) and the header lines."""
+        if fh.read(3) == UTF8_BOM:
+            self.consumed += 3
+        else:
+            fh.seek(0)
+        while self.lineno < self.stream.header_lines:
+            raw = fh.readline(MAX_LINE_BYTES + 1)
+            if not raw:
+                break
+            if len(raw) > MAX_LINE_BYTES:
+                raise self._line_too_long(self.lineno + 1)
+            self.lineno += 1
+            self.consumed += len(raw)
+
+    def blocks(self, fh) -> Iterator[bytes]:
+        """Blocks of whole lines (the last one may lack its newline), counted in :attr:`consumed`."""
+        leftover = b""
+        while True:
+            blk = fh.read(self.block)
+            if blk:
+                data = leftover + blk
+                cut = data.rfind(b"\n") + 1
+                if cut == 0:
+                    if len(data) > MAX_LINE_BYTES:
+                        raise self._line_too_long(self.lineno + 1)
+                    leftover = data
+                    continue
+                data, leftover = data[:cut], data[cut:]
+            else:
+                data = leftover
+                if not data:
+                    return
+                self.consumed += len(data)
+                yield data
+                return
+            self.consumed += len(data)
+            yield data
+
+    # ------------------------------------------------------------------ rows
+    def rows(self, data: bytes) -> None:
+        """Parse the lines of one block: compiled where it can, then loadtxt or row by row."""
+        pos = self._rows_compiled(data) if self.kern is not None else 0
+        if pos < len(data):
+            self._rows_rest(data[pos:] if pos else data)
+
+    def _rows_compiled(self, data: bytes) -> int:
+        """The compiled strict parser over ``data`` from its start, stepping over the rows it
+        cannot take (at most 32: then the rest goes to the other tiers); the position reached."""
+        n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
+        comment = self.comment
+        buf = np.frombuffer(data, dtype=np.uint8)
+        t_out = np.empty(n_lines, np.int64)
+        v_out = np.empty((n_lines, 6), np.float64)
+        l_out = np.empty(n_lines, np.int64)
+        n_out = 0
+        misses = 0
+        pos = 0
+        end = len(data)
+        while pos < end:
+            got, pos, used = self.kern(
+                buf, pos, end, self.nf, self.d_byte, self.c_byte, self.roles, self.udig, t_out, v_out, l_out, n_out,
+                self.lineno,
+            )
+            self.lineno += used
+            if got:
+                self._append(t_out[n_out : n_out + got], v_out[n_out : n_out + got], l_out[n_out : n_out + got])
+                n_out += got
+            if pos >= end:
+                break
+            misses += 1
+            if misses > 32:
+                break
+            nl = data.find(b"\n", pos)
+            nxt = end if nl < 0 else nl + 1
+            self.lineno += 1
+            if comment is None or not data.startswith(comment, pos):
+                self._row(data[pos:nxt], self.lineno)
+            pos = nxt
+        return pos
+
+    def _rows_rest(self, rest: bytes) -> None:
+        """``numpy.loadtxt`` over all of ``rest`` if it takes every row, else the per-row path."""
+        got = self.stream._loadtxt_block(rest, self.lineno, self.comment)
+        if got is not None:
+            if len(got[0]):
+                self._append(*got)
+            else:
+                self._flush_lists()
+            self.lineno += rest.count(b"\n") + (0 if rest.endswith(b"\n") else 1)
+            return
+        pieces = rest.split(b"\n")
+        if rest.endswith(b"\n"):
+            pieces.pop()
+        comment = self.comment
+        for raw in pieces:
+            self.lineno += 1
+            if comment is not None and raw.startswith(comment):
+                continue
+            self._row(raw, self.lineno)
+
+    def _row(self, raw: bytes, lineno: int) -> None:
+        """The reference per-row path: one data row, or a junk row held back / recorded."""
+        stream, delim, unit = self.stream, self.delim, self.unit
+        text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+        fields = text.split(delim)
+        try:
+            if len(fields) < self.need or (self.nf is not None and len(fields) != self.nf):
+                raise ValueError
+            tok = fields[self.ti]
+            t = int(tok) if (self.fast_int and tok.isascii() and tok.isdigit() and len(tok) < 19) else parse_time_ns(tok, unit)
+            vals = [parse_float(fields[i]) for i in self.vi]
+        except (ValueError, IndexError):
+            reason, col, msg = stream._classify(text, fields)
+            jr = JunkRow(lineno, reason, text[:80])
+            if stream.strict and reason == "bad time":
+                # a complete numeric row whose time does not parse in the unit: not junk
+                raise InputError(msg, file=self.path, line=lineno, column=col) from None
+            if stream.strict:
+                self.pending.append((jr, InputError(msg, file=self.path, line=lineno, column=col)))
+            else:
+                if not stream.junk:
+                    self.first_junk[:] = [InputError(msg, file=self.path, line=lineno, column=col)]
+                stream.junk.append(jr)
+            return
+        if self.pending:
+            raise self.pending[0][1]
+        self.t_buf.append(t)
+        self.v_buf.append(vals)
+        self.l_buf.append(lineno)
+
+    # ------------------------------------------------------------------ collected rows
+    def _append(self, t: np.ndarray, v: np.ndarray, ln: np.ndarray) -> None:
+        """A segment of parsed rows (a held-back junk row before it is an error)."""
+        if self.pending:
+            raise self.pending[0][1]
+        self._flush_lists()
+        self.segs.append((t, v, ln))
+        self.n_segs += len(t)
+
+    def _flush_lists(self) -> None:
+        if self.t_buf:
+            self.segs.append(
+                (
+                    np.array(self.t_buf, dtype=np.int64),
+                    np.array(self.v_buf, dtype=np.float64).reshape(-1, 6),
+                    np.array(self.l_buf, dtype=np.int64),
+                )
+            )
+            self.n_segs += len(self.t_buf)
+            self.t_buf, self.v_buf, self.l_buf = [], [], []
+
+    def take(self, n: int):
+        """The first ``n`` buffered rows ``(t_ns, values (n, 6), lines)``."""
+        self._flush_lists()
+        segs = self.segs
+        if len(segs) == 1:
+            t, v, ln = segs[0]
+        else:
+            t = np.concatenate([s[0] for s in segs])
+            v = np.concatenate([s[1] for s in segs])
+            ln = np.concatenate([s[2] for s in segs])
+        self.segs = [(t[n:], v[n:], ln[n:])] if n < len(t) else []
+        self.n_segs = len(t) - n
+        return t[:n], v[:n], ln[:n]
+
+    def raise_no_rows(self) -> None:
+        """The error for a file without a single data row (empty, header only, or all junk)."""
+        stream, path = self.stream, self.path
+        if self.lineno == 0:
+            raise InputError("file is empty; expected a header and data rows", file=path)
+        if self.lineno <= stream.header_lines or not stream.junk:
+            raise InputError("no data rows (header only); expected IMU samples", file=path)
+        why = self.pending[0][1] if self.pending else (self.first_junk[0] if self.first_junk else None)
+        first = f"; first: {why.message}" if why is not None else ""
+        raise InputError(
+            f"no valid data rows ({summarize_junk(stream.junk)}){first}",
+            file=path,
+            line=stream.junk[0].line,
+            column=why.column if why is not None else None,
+        )
 
 
 def make_unit_scales(gyro_unit: str, accel_unit: str, file=None, g: float | None = None):
