@@ -172,8 +172,8 @@ def bench_overhead(n_rec: int = 40, duration: float = 1.0, repeats: int = 5) -> 
         lines = ["defaults:", f"  config: {cfg}", f"  imu: {d / 'imu0.csv'}", f"  init: {d / 'groundtruth.csv'}",
                  "runs:"] + [f"  - name: r{i}" for i in range(n_rec)]
         (tmp / "m.yaml").write_text("\n".join(lines) + "\n")
-        # the warm-up run has a name of its own: Dask keys a run's task by its name, and a key the
-        # scheduler still holds would return the earlier result instead of running again
+        # the warm-up run has a name of its own: Dask keys a run's task by its name, and once a
+        # same-named warm-up's held result came back instead of the timed run (not reproduced since)
         (tmp / "warm.yaml").write_text("\n".join(lines[:-n_rec] + ["  - name: warm"]) + "\n")
         per_run, inproc, cluster_wall, startup, in_worker = [], [], [], [], []
         for rep in range(repeats):
