@@ -14,10 +14,11 @@ Names used from the single-run modules (the only coupling): ``eskf._fast._run_lo
 Two drivers per kernel:
 
 * ``*_range(lo, hi, ...)``: the runs ``lo … hi-1``, serially, without the GIL (``nogil=True``);
-  :mod:`eskf.batch` calls it from a few Python threads over contiguous chunks of B (the default:
-  safe to call from several threads at once, e.g. under Dask's threaded workers).
+  :mod:`eskf.batch` calls it from a few Python threads over contiguous chunks of B (safe to call
+  from several threads at once, e.g. under Dask's threaded workers).
 * ``*_prange(...)``: all runs in one call with ``parallel=True`` / ``prange`` over B (numba's
-  threading layer; compiled only when selected, see ``eskf.batch.propagate_batch(mode=...)``).
+  threading layer; :mod:`eskf.batch` enters it under a process-wide lock, see
+  ``eskf.batch.propagate_batch(mode=...)``).
 
 Memory: per run the nodes and inputs of that run (O(N), freed after it) and its 15×15 blocks; the
 outputs are ``X (B, 16)`` and ``P (B, 15, 15)``. Nothing of size B × N × 15 × 15.

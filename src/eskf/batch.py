@@ -1,9 +1,10 @@
 """Many filters at once: :class:`StateBatch` and :func:`propagate_batch`.
 
 :func:`propagate_batch` propagates B filters that share one time grid (Monte Carlo runs,
-sensitivity studies, a fleet of equally sampled logs) in one compiled call per thread: the runs
-are spread over the cores (threads over chunks of B, each a compiled loop that releases the GIL),
-and each run is exactly one :meth:`eskf.propagator.Propagator.propagate` call's computation. The
+sensitivity studies, a fleet of equally sampled logs) in compiled calls that release the GIL:
+the runs are spread over the cores (by default one ``prange`` call when it is safe, else Python
+threads over chunks of B; see ``mode``), and each run is exactly one
+:meth:`eskf.propagator.Propagator.propagate` call's computation. The
 compiled batch kernels (:mod:`eskf._fast_batch`) load on the first call only; ``import eskf``
 never imports numba.
 """
