@@ -71,6 +71,7 @@ import re
 from dataclasses import asdict, dataclass, field
 
 from eskf.errors import ConfigError, ConfigErrors
+from eskf.timestamps import FILE_DEFAULTS
 
 __all__ = [
     "Config",
@@ -85,8 +86,9 @@ __all__ = [
 ]
 
 FRAMES = ("local", "ecef", "inertial")
-GAP_POLICIES = ("error", "warn", "ignore")
-DUPLICATE_POLICIES = ("error", "drop")
+# the choices and the file defaults are eskf.timestamps' (the one owner of the timestamp policy)
+GAP_POLICIES = ("error", "warn", "ignore")  # = eskf.timestamps.GAP_POLICIES, the default first
+DUPLICATE_POLICIES = ("error", "drop")  # = eskf.timestamps.DUPLICATE_POLICIES, the default first
 INPUT_FORMATS = ("auto", "euroc", "csv", "rosbag", "broad")
 TIME_UNITS = ("s", "ms", "us", "µs", "ns")
 GYRO_UNITS = ("rad/s", "deg/s")
@@ -138,8 +140,15 @@ class PropagationConfig:
     phi: str = "expm"
     noise_inflation: float = 1.0
     gap_threshold: float | None = None
-    gap_policy: str = "error"
-    duplicates: str = "error"
+    gap_policy: str = FILE_DEFAULTS.gap_policy
+    duplicates: str = FILE_DEFAULTS.duplicates
+
+    def timestamp_policy(self, gap_threshold_s: float | None = None):
+        """This section's :class:`eskf.timestamps.TimestampPolicy` (``gap_threshold_s``: the
+        effective threshold, :meth:`Config.gap_threshold_s`)."""
+        from eskf.timestamps import TimestampPolicy
+
+        return TimestampPolicy(duplicates=self.duplicates, gap_threshold=gap_threshold_s, gap_policy=self.gap_policy)
 
 
 @dataclass(frozen=True)
@@ -462,12 +471,7 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         errs.add("<root>", f"expected a mapping, got {type(data).__name__}")
         errs.raise_if_any()
     if "imu" not in data and "gyroscope_noise_density" in data:
-        for k in data:
-            if k not in KALIBR_FILE_KEYS:
-                errs.add(k, "unknown key in a Kalibr imu.yaml")
-        imu = _parse_imu(data, src, errs, prefix="")
-        errs.raise_if_any()
-        return Config(imu=imu, source=src)
+        return _parse_kalibr_file(data, src, errs)
     top = ("imu", "model", "propagation", "initial_state", "input")
     for k in data:
         if k not in top:
@@ -478,6 +482,26 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
     else:
         imu = _parse_imu(_section(data, "imu", _IMU_KEYS, src, errs), src, errs)
 
+    model = _parse_model(data, src, errs)
+    prop = _parse_propagation(data, src, errs)
+    init = _parse_initial_state(data, src, errs)
+    inp = _parse_input(data, src, errs)
+    errs.raise_if_any()
+    return Config(imu=imu, model=model, propagation=prop, initial_state=init, input=inp, source=src)
+
+
+def _parse_kalibr_file(data: dict, src: str, errs: _Errors) -> Config:
+    """A Kalibr ``imu.yaml`` (the noise densities at the top level): its keys only."""
+    for k in data:
+        if k not in KALIBR_FILE_KEYS:
+            errs.add(k, "unknown key in a Kalibr imu.yaml")
+    imu = _parse_imu(data, src, errs, prefix="")
+    errs.raise_if_any()
+    return Config(imu=imu, source=src)
+
+
+def _parse_model(data: dict, src: str, errs: _Errors) -> ModelConfig:
+    """The ``model`` section: frame, gravity (vector, magnitude or ``wgs84``), Earth rate."""
     m = _section(data, "model", ("frame", "gravity", "earth_rate"), src, errs)
     frame = errs(_choice, m.get("frame", "local"), FRAMES, "model.frame", src, default="local")
     g = m.get("gravity", "wgs84" if frame != "local" else (0.0, 0.0, -9.81))
@@ -499,8 +523,12 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         gravity=g,
         earth_rate=errs(_number, m.get("earth_rate", 7.292115e-5), "model.earth_rate", src, nonneg=True, default=7.292115e-5),
     )
+    return model
 
-    from eskf.discretize import PHI_METHODS, QD_METHODS
+
+def _parse_propagation(data: dict, src: str, errs: _Errors) -> PropagationConfig:
+    """The ``propagation`` section: integrator, discretisation, ``phi``, noise inflation and the file timestamp policy."""
+    from eskf.discretize import PHI_METHODS, QD_METHODS, phi_order
     from eskf.integrators import INTEGRATORS
 
     p = _section(
@@ -511,7 +539,9 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         errs,
     )
     phi = p.get("phi", "expm")
-    if not (phi == "expm" or (isinstance(phi, str) and phi.startswith("taylor") and phi[6:].isdigit() and int(phi[6:]) >= 1)):
+    try:
+        phi_order(phi)
+    except ValueError:
         errs.add("propagation.phi", f"expected one of {', '.join(PHI_METHODS)}, got {phi!r}")
         phi = "expm"
     prop = PropagationConfig(
@@ -526,12 +556,18 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         gap_threshold=errs(
             _number, p.get("gap_threshold"), "propagation.gap_threshold", src, positive=True, allow_none=True
         ),
-        gap_policy=errs(_choice, p.get("gap_policy", "error"), GAP_POLICIES, "propagation.gap_policy", src, default="error"),
+        gap_policy=errs(_choice, p.get("gap_policy", FILE_DEFAULTS.gap_policy), GAP_POLICIES, "propagation.gap_policy",
+                        src, default=FILE_DEFAULTS.gap_policy),
         duplicates=errs(
-            _choice, p.get("duplicates", "error"), DUPLICATE_POLICIES, "propagation.duplicates", src, default="error"
+            _choice, p.get("duplicates", FILE_DEFAULTS.duplicates), DUPLICATE_POLICIES, "propagation.duplicates", src,
+            default=FILE_DEFAULTS.duplicates,
         ),
     )
+    return prop
 
+
+def _parse_initial_state(data: dict, src: str, errs: _Errors) -> InitialStateConfig:
+    """The ``initial_state`` section: biases, velocity, position, attitude (unit), 1σ per block, static limits."""
     s = _section(
         data,
         "initial_state",
@@ -586,7 +622,11 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
         static_max_gyro_std=pos("static_max_gyro_std"),
         static_max_accel_std=pos("static_max_accel_std"),
     )
+    return init
 
+
+def _parse_input(data: dict, src: str, errs: _Errors) -> InputConfig:
+    """The ``input`` section: reader format, columns, units, delimiter, topic, plausibility limits."""
     i = _section(
         data,
         "input",
@@ -626,8 +666,7 @@ def config_from_mapping(data, source: str = "", _errors=None) -> Config:
             _number, i.get("max_accel", d_in.max_accel), "input.max_accel", src, positive=True, default=d_in.max_accel
         ),
     )
-    errs.raise_if_any()
-    return Config(imu=imu, model=model, propagation=prop, initial_state=init, input=inp, source=src)
+    return inp
 
 
 #: Configuration files larger than this are refused (a YAML config is a few kB; this also stops

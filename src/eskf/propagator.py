@@ -25,17 +25,26 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, fields, replace
+from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import check_input_covariance, finite_time
+from ._checks import (
+    check_imu_finite,
+    check_imu_increasing,
+    check_input_covariance,
+    finite_time,
+    imu_arrays,
+)
 from ._threads import single_threaded_blas
-from .discretize import PHI_METHODS, QD_METHODS, discretize
-from .errors import ArgumentError, CoverageError, TimestampError
+from .discretize import QD_METHODS, discretize, phi_order
+from .errors import ArgumentError, CoverageError
 from .health import CovarianceHealth, check_covariance
 from .integrators import INTEGRATORS, integrate_step
 from .noise import ImuNoise
 from .state import IMU_DIM, NominalState, n_clones
+from .timestamps import ARRAY_DEFAULTS
+from .timestamps import GAP_POLICIES as _TIMESTAMP_GAP_POLICIES
 
 __all__ = [
     "Propagator",
@@ -44,6 +53,8 @@ __all__ = [
     "PreparedSamples",
     "prepare_samples",
     "interpolate_samples",
+    "Stencil",
+    "sample_stencil",
 ]
 
 logger = logging.getLogger("eskf")
@@ -54,8 +65,84 @@ _EMPTY2 = np.empty((0, 0))
 _EMPTY3 = np.empty((0, 0, 0))
 
 SAMPLE_MODELS = ("cubic", "linear", "hold")
+
+
+class Stencil(NamedTuple):
+    """The samples a sample model reads around one propagation call (see :func:`sample_stencil`).
+
+    Attributes
+    ----------
+    before : int
+        Samples at or before the call's start time the first interval reads.
+    after : int
+        Samples at or after the call's end time it needs (one at least: the end must be covered).
+    size : int
+        Samples the interpolation of one interval reads in all (where the stencil is shifted
+        inward, at the start of a stream, a call needs at least this many).
+    """
+
+    before: int
+    after: int
+    size: int
+
+
+_STENCILS = {
+    # the Lagrange cubic of [t_j, t_{j+1}] reads samples j-1 … j+2
+    "cubic": Stencil(before=2, after=2, size=4),
+    # the line of [t_j, t_{j+1}] reads j and j+1
+    "linear": Stencil(before=1, after=1, size=2),
+    # the hold of [t_j, t_{j+1}) reads j only; the sample at or after the end is needed for
+    # coverage (without it the end is an extrapolation), not by the interpolation
+    "hold": Stencil(before=1, after=1, size=1),
+}
+
+
+def sample_stencil(sample_model: str) -> Stencil:
+    """The interpolation stencil of ``sample_model``: the one place this rule is written.
+
+    A caller that cuts a stream into calls (:class:`eskf.filter.Filter`,
+    :func:`eskf.io.pipeline.propagate_stream`, :mod:`eskf.montecarlo`) passes ``before`` samples at
+    or before each call's start and ``after`` samples at or after its end; each call then equals the
+    same span of one whole-stream call (to round-off).
+
+    Raises
+    ------
+    ValueError
+        (:class:`~eskf.errors.ArgumentError`) an unknown sample model.
+    """
+    try:
+        return _STENCILS[sample_model]
+    except (KeyError, TypeError):
+        raise ArgumentError(f"unknown sample_model {sample_model!r}; expected one of {SAMPLE_MODELS}") from None
 BACKENDS = ("auto", "numba", "reference")
-GAP_POLICIES = ("warn", "error", "ignore")
+GAP_POLICIES = _TIMESTAMP_GAP_POLICIES  # the owner: eskf.timestamps
+
+
+class KernelParams(NamedTuple):
+    """A propagator's static arguments of the compiled kernels (:mod:`eskf._fast`), by name.
+
+    Resolved once per propagator (:meth:`Propagator._fast_params`); read by the single-run
+    dispatcher, the one-call path and :func:`eskf.batch.propagate_batch`.
+    """
+
+    module: object  #: the kernel module, :mod:`eskf._fast`
+    qc: np.ndarray  #: diag(Qc), (12,) [continuous-time noise densities squared]
+    omega_G: np.ndarray  #: frame rotation rate (3,) [rad/s] (zero for a non-rotating frame)
+    rotating: bool  #: the frame rotates (ECEF)
+    gravity_mode: int  #: 0 constant, else the model id of :func:`eskf._fast.frame_params`
+    gravity_vector: np.ndarray  #: constant gravity (3,) [m/s²]
+    gravity_params: np.ndarray  #: gravity model parameters (3,)
+    integrator_id: int  #: :data:`eskf._fast.INTEGRATOR_IDS` of the nominal integrator
+    hold: bool  #: the sample model is the zero-order hold
+    phi_order: int  #: 0 for ``phi="expm"``, N for ``"taylorN"``
+
+    @property
+    def closed_form_local(self) -> bool:
+        """The closed-form local kernel applies: non-rotating, constant gravity, ``expm``, and
+        isotropic gyro and accelerometer noise (otherwise the generic series kernel runs)."""
+        qc = self.qc
+        return bool(not self.rotating and self.gravity_mode == 0 and self.phi_order == 0
+                    and qc[0] == qc[1] == qc[2] and qc[3] == qc[4] == qc[5])
 
 
 @dataclass(frozen=True, slots=True)
@@ -236,29 +323,13 @@ def prepare_samples(t, omega_m, accel_m) -> PreparedSamples:
     ValueError
         Wrong shapes.
     """
-    t = np.asarray(t, dtype=float).reshape(-1)
-    w = np.asarray(omega_m, dtype=float)
-    a = np.asarray(accel_m, dtype=float)
+    t, w, a = imu_arrays(t, omega_m, accel_m)
     n = t.shape[0]
-    if w.shape != (n, 3) or a.shape != (n, 3):
-        raise ArgumentError(
-            f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
-        )
     if n == 0:
         raise CoverageError("no IMU samples given")
-    bad = ~(np.isfinite(t) & np.all(np.isfinite(w), axis=1) & np.all(np.isfinite(a), axis=1))
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise TimestampError(f"sample {i} (t={float(t[i])!r}): non-finite time, rate or specific force", index=i)
+    check_imu_finite(t, w, a)
     dt = np.diff(t)
-    back = np.flatnonzero(dt < 0.0)
-    if back.size:
-        i = int(back[0]) + 1
-        raise TimestampError(
-            f"sample {i}: time stamp {float(t[i])!r} s is earlier than sample {i - 1} at {float(t[i - 1])!r} s "
-            f"(dt = {dt[i - 1]:.6g} s); IMU time stamps must increase",
-            index=i,
-        )
+    check_imu_increasing(t, dt)
     keep = np.ones(n, dtype=bool)
     keep[1:] = dt > 0.0
     n_dup = int(n - keep.sum())
@@ -321,11 +392,15 @@ class Propagator:
         Inputs between samples (see :mod:`eskf.integrators`): a cubic through the four
         neighbouring point samples (linear when a call has fewer than four samples), linear
         between two samples, or a zero-order hold. See :attr:`stencil` for streaming callers.
-    gap_threshold : float or None
+    gap_threshold : float or None, default None
         Intervals longer than this [s] are gaps (``None``: never).
-    gap_policy : {"warn", "error", "ignore"}
+    gap_policy : {"warn", "error", "ignore"}, default "warn"
         ``"warn"`` logs a warning on the ``"eskf"`` logger, ``"error"`` raises
-        :class:`~eskf.errors.TimestampError`.
+        :class:`~eskf.errors.TimestampError`, ``"ignore"`` only counts. Samples with a repeated
+        stamp are dropped and counted (``PropagationResult.n_duplicates``). These are the library's
+        array defaults, :data:`eskf.timestamps.ARRAY_DEFAULTS`; a configuration file defaults to
+        ``"error"`` (:data:`eskf.timestamps.FILE_DEFAULTS`, and why the two differ). The policy is
+        kept as :attr:`timestamps`.
     extrapolation_limit : float, default 0.0
         How far [s] ``state.t`` may lie before the first sample or ``t_end`` after the last; the
         end sample is held over that span. Beyond it :class:`~eskf.errors.CoverageError` is raised.
@@ -365,14 +440,10 @@ class Propagator:
             raise ArgumentError(f"unknown integrator {integrator!r}; expected one of {INTEGRATORS}")
         if discretization not in QD_METHODS:
             raise ArgumentError(f"unknown discretization {discretization!r}; expected one of {QD_METHODS}")
-        if not (phi == "expm" or (phi.startswith("taylor") and phi[6:].isdigit() and int(phi[6:]) >= 1)):
-            raise ArgumentError(f"unknown phi {phi!r}; expected one of {PHI_METHODS}")
+        phi_order(phi)  # raises for an unknown name
         if sample_model not in SAMPLE_MODELS:
             raise ArgumentError(f"unknown sample_model {sample_model!r}; expected one of {SAMPLE_MODELS}")
-        if gap_policy not in GAP_POLICIES:
-            raise ArgumentError(f"unknown gap_policy {gap_policy!r}; expected one of {GAP_POLICIES}")
-        if gap_threshold is not None and not gap_threshold > 0:
-            raise ArgumentError(f"gap_threshold must be > 0 s or None, got {gap_threshold!r}")
+        timestamps = ARRAY_DEFAULTS.replace(gap_threshold=gap_threshold, gap_policy=gap_policy)  # validates
         if not extrapolation_limit >= 0:
             raise ArgumentError(f"extrapolation_limit must be >= 0 s, got {extrapolation_limit!r}")
         self.frame = frame
@@ -381,6 +452,9 @@ class Propagator:
         self.discretization = discretization
         self.phi = phi
         self.sample_model = sample_model
+        #: The timestamp policy (:class:`eskf.timestamps.TimestampPolicy`): duplicates dropped and
+        #: counted, gaps as ``gap_threshold`` / ``gap_policy`` (the library's array defaults).
+        self.timestamps = timestamps
         self.gap_threshold = gap_threshold
         self.gap_policy = gap_policy
         self.extrapolation_limit = float(extrapolation_limit)
@@ -395,14 +469,17 @@ class Propagator:
 
     @property
     def stencil(self) -> tuple[int, int]:
-        """Neighbouring samples the input model reads around a call: ``(n_before, n_after)``.
+        """Neighbouring samples a call needs: ``(n_before, n_after)`` of :func:`sample_stencil`.
 
         A streaming caller that cuts a stream into calls must pass at least ``n_before`` samples at
         or before the state time and ``n_after`` samples at or after ``t_end`` for a call to equal
         one whole-stream call: ``cubic`` (2, 2) (the cubic of an interval reads samples
-        ``j-1 … j+2``), ``linear`` (1, 1), ``hold`` (1, 0).
+        ``j-1 … j+2``), ``linear`` (1, 1), ``hold`` (1, 1) (the held sample, and one at or after
+        ``t_end`` to cover it; this read (1, 0) before, which made a call ending at a sample fail
+        with a coverage error).
         """
-        return {"cubic": (2, 2), "linear": (1, 1), "hold": (1, 0)}[self.sample_model]
+        st = sample_stencil(self.sample_model)
+        return (st.before, st.after)
 
     def __repr__(self) -> str:
         return (
@@ -460,13 +537,11 @@ class Propagator:
     def _report_gaps(self, tau, n_gaps: int, i: int):
         if self.gap_policy == "ignore":
             return
-        msg = (
+        self.timestamps.report_gaps(
             f"{n_gaps} IMU gap(s) longer than {self.gap_threshold} s; the longest is "
-            f"{tau[i + 1] - tau[i]:.6g} s from t={float(tau[i])!r} to t={float(tau[i + 1])!r} s"
+            f"{tau[i + 1] - tau[i]:.6g} s from t={float(tau[i])!r} to t={float(tau[i + 1])!r} s",
+            index=None,
         )
-        if self.gap_policy == "error":
-            raise TimestampError(msg, index=None)
-        logger.warning(msg)
 
     def _prepare(self, state_t, t_end, t, omega_m, accel_m, extrapolation_limit):
         """Validated nodes and inputs: ``(tau, U0, Um, U1, n_used, n_dup, n_gaps, max_dt)``.
@@ -481,13 +556,7 @@ class Propagator:
             n_gaps, max_dt = self._check_gaps(tau)
             return tau, U0, Um, U1, n_used, samples.n_duplicates, n_gaps, max_dt
         prep = self._prep
-        t = np.asarray(t, dtype=float).reshape(-1)
-        w = np.asarray(omega_m, dtype=float)
-        a = np.asarray(accel_m, dtype=float)
-        if w.shape != (t.shape[0], 3) or a.shape != (t.shape[0], 3):
-            raise ArgumentError(
-                f"omega_m and accel_m must have shape ({t.shape[0]}, 3) to match t; got {w.shape} and {a.shape}"
-            )
+        t, w, a = imu_arrays(t, omega_m, accel_m)
         t0 = float(state_t)
         if t_end is None:
             te = float(t[-1]) if t.shape[0] else t0
@@ -629,15 +698,9 @@ class Propagator:
 
     def _call_inputs(self, state, t, omega_m, accel_m, t_end, extrapolation_limit):
         """Inputs of :mod:`eskf._fast_call`: ``(t, w, a, t0, t_end, lim)`` (arrays C-contiguous, writable)."""
-        t = np.asarray(t, dtype=float)
-        t = _c(t if t.ndim == 1 else t.reshape(-1))
-        w = _c(np.asarray(omega_m, dtype=float))
-        a = _c(np.asarray(accel_m, dtype=float))
+        t, w, a = imu_arrays(t, omega_m, accel_m)
+        t, w, a = _c(t), _c(w), _c(a)
         n = t.shape[0]
-        if w.shape != (n, 3) or a.shape != (n, 3):
-            raise ArgumentError(
-                f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
-            )
         t0 = float(state.t)
         te = (float(t[-1]) if n else t0) if t_end is None else float(t_end)
         lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
@@ -706,8 +769,9 @@ class Propagator:
             int(n_dup), int(n_gaps), max_dt, health, history, out,
         )
 
-    def _fast_params(self):
-        """The kernel's static arguments, or ``False`` when the reference loop must run."""
+    def _fast_params(self) -> KernelParams | bool:
+        """The kernel's static arguments (:class:`KernelParams`), or ``False`` when the reference
+        loop must run."""
         if self._fast is None:
             self._fast = False
             if self.backend != "reference":
@@ -724,36 +788,38 @@ class Propagator:
                     logger.debug("eskf: reference propagation (fast kernel does not support %s)", why)
                     return False
                 wG, rot, gmode, gvec, gpar = _fast.frame_params(self.frame)
-                phi_order = 0 if self.phi == "expm" else int(self.phi[6:])
+                order = phi_order(self.phi)
                 self._prep = _fast_prep
                 self._model_id = _fast_prep.MODEL_IDS[self.sample_model]
                 qc = np.ascontiguousarray(np.diag(self._Qc), dtype=float)
                 method = _fast.INTEGRATOR_IDS[self.integrator]
-                self._fast = (
-                    _fast, qc, wG, rot, gmode, gvec, gpar, method, self.sample_model == "hold", phi_order,
+                self._fast = KernelParams(
+                    module=_fast, qc=qc, omega_G=wG, rotating=rot, gravity_mode=gmode, gravity_vector=gvec,
+                    gravity_params=gpar, integrator_id=method, hold=self.sample_model == "hold", phi_order=order,
                 )
-                self._setup_call(qc, wG, rot, gmode, gvec, gpar, method, phi_order)
+                self._setup_call(self._fast)
         return self._fast
 
-    def _setup_call(self, qc, wG, rot, gmode, gvec, gpar, method, phi_order):
+    def _setup_call(self, kp: KernelParams):
         """Packed parameters of :mod:`eskf._fast_call` (one compiled call per propagation)."""
         from . import _fast_call
 
-        local = not rot and gmode == 0
+        local = not kp.rotating and kp.gravity_mode == 0
         fpar = np.zeros(_fast_call.N_FPAR)
         fpar[3] = np.inf if self.gap_threshold is None else float(self.gap_threshold)
-        fpar[4:16] = qc
-        fpar[16:19] = wG
-        fpar[19:22] = gvec
-        fpar[22:25] = gpar
+        fpar[4:16] = kp.qc
+        fpar[16:19] = kp.omega_G
+        fpar[19:22] = kp.gravity_vector
+        fpar[22:25] = kp.gravity_params
         self._fpar = fpar
         self._ipar = np.array(
-            [self._model_id, method, self.sample_model == "hold", 0, self.gap_policy == "error", local, rot, gmode],
+            [self._model_id, kp.integrator_id, kp.hold, 0, self.gap_policy == "error", local, kp.rotating,
+             kp.gravity_mode],
             dtype=np.int64,
         )
         self._call_mod = _fast_call  # predict_pose: any supported frame
         # propagate as one call: the closed-form kernel's cases (see _fast.run_kernel)
-        self._call = bool(local and phi_order == 0 and qc[0] == qc[1] == qc[2] and qc[3] == qc[4] == qc[5])
+        self._call = kp.closed_form_local
 
     def _run(self, state, P_ii, tau, U0, Um, U1, record):
         """One batch: the compiled kernel when available (see ``backend``), else :meth:`_run_reference`."""
@@ -761,7 +827,6 @@ class Propagator:
         if fast is False:
             with single_threaded_blas():
                 return self._run_reference(state, P_ii, tau, U0, Um, U1, record)
-        mod, qc, wG, rot, gmode, gvec, gpar, method, hold, phi_order = fast
         q = np.array(state.q, dtype=float)
         v = np.array(state.v, dtype=float)
         p = np.array(state.p, dtype=float)
@@ -777,10 +842,11 @@ class Propagator:
             rec = 1 if record == "diag" else 2  # "pp": the full block, cut by the caller
             hq, hv, hp, hPd = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 3)), np.empty((M, IMU_DIM))
             hP = np.empty((M, IMU_DIM, IMU_DIM)) if rec == 2 else _EMPTY3
-        Phi_acc = mod.run_kernel(
+        Phi_acc = fast.module.run_kernel(
             np.ascontiguousarray(tau, dtype=float), np.ascontiguousarray(U0), np.ascontiguousarray(Um),
-            np.ascontiguousarray(U1), q, v, p, bg, ba, P, qc, wG, rot, gmode, gvec, gpar,
-            method, hold, phi_order, rec, hq, hv, hp, hPd, hP,
+            np.ascontiguousarray(U1), q, v, p, bg, ba, P, fast.qc, fast.omega_G, fast.rotating, fast.gravity_mode,
+            fast.gravity_vector, fast.gravity_params, fast.integrator_id, fast.hold, fast.phi_order,
+            rec, hq, hv, hp, hPd, hP,
         )
         hist = None
         if rec:
