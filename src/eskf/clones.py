@@ -90,8 +90,13 @@ class CovarianceBuffer:
     is :meth:`logical` (a copy) or, after :meth:`compact` (slots put in window order in place,
     ``O(N²)``, only when they are not in order already), the view ``array[:n, :n]``.
 
-    The table is a list of physical column starts, one per block after the IMU; a later named
-    variable (time offset, extrinsics, landmark) is one more entry of its own size from :meth:`allocate`.
+    Named variables (time offset, extrinsics, intrinsics, landmarks: :mod:`eskf.variables`) of any
+    size ``d`` live in ``⌈d/6⌉`` consecutive free slots (:meth:`add_variable`; the padding rows stay
+    zero, as free slots do) or, after :meth:`compact`, packed without padding; :attr:`vars` maps
+    their names, in insertion order, to ``[start, size, slots]``. The logical order is
+    ``[IMU (15), variables in insertion order, clone_0 … clone_{K-1}]``. The physical dimension
+    stays ``15 + 6C`` (what :meth:`eskf.propagator.Propagator.propagate` with ``out=`` accepts),
+    rows not in any block are zero.
 
     Parameters
     ----------
@@ -102,7 +107,7 @@ class CovarianceBuffer:
         more.
     """
 
-    __slots__ = ("array", "starts", "free", "n_slots", "version")
+    __slots__ = ("array", "starts", "free", "n_slots", "version", "vars", "var_dim")
 
     def __init__(self, P, slots: int):
         P = np.asarray(P, dtype=float)
@@ -116,22 +121,35 @@ class CovarianceBuffer:
         self.version = 0  # changes whenever a block moves, appears or goes (caches of the layout key on it)
         self.starts: list[int] = [IMU_DIM + CLONE_DIM * k for k in range(K)]
         self.free: list[int] = [IMU_DIM + CLONE_DIM * k for k in range(C - 1, K - 1, -1)]  # pop() gives the lowest
+        self.vars: dict[str, list] = {}  # name -> [physical start, size, slot starts held (empty once packed)]
+        self.var_dim = 0
 
     @property
     def dim(self) -> int:
-        """Logical dimension ``15 + 6K``."""
-        return IMU_DIM + CLONE_DIM * len(self.starts)
+        """Logical dimension ``15 + V + 6K`` (``V``: the sizes of the variables)."""
+        return IMU_DIM + self.var_dim + CLONE_DIM * len(self.starts)
 
     def is_compact(self) -> bool:
-        """Whether the slots are in window order from the first one (``array[:n, :n]`` is the logical P)."""
-        return all(s == IMU_DIM + CLONE_DIM * k for k, s in enumerate(self.starts))
+        """Whether the blocks are in logical order from row 15 on (``array[:n, :n]`` is the logical P)."""
+        pos = IMU_DIM
+        if self.vars:
+            for s, d, _ in self.vars.values():
+                if s != pos:
+                    return False
+                pos += d
+        return all(s == pos + CLONE_DIM * k for k, s in enumerate(self.starts))
 
     def index(self) -> np.ndarray:
         """Physical row of every logical row (n,)."""
-        if not self.starts:
-            return np.arange(IMU_DIM)
-        st = np.asarray(self.starts)
-        return np.concatenate([np.arange(IMU_DIM), (st[:, None] + np.arange(CLONE_DIM)).reshape(-1)])
+        if not self.vars:
+            if not self.starts:
+                return np.arange(IMU_DIM)
+            st = np.asarray(self.starts)
+            return np.concatenate([np.arange(IMU_DIM), (st[:, None] + np.arange(CLONE_DIM)).reshape(-1)])
+        parts = [np.arange(IMU_DIM)] + [np.arange(s, s + d) for s, d, _ in self.vars.values()]
+        if self.starts:
+            parts.append((np.asarray(self.starts)[:, None] + np.arange(CLONE_DIM)).reshape(-1))
+        return np.concatenate(parts)
 
     def logical(self) -> np.ndarray:
         """A copy of the covariance in window order ``(15 + 6K, 15 + 6K)``."""
@@ -152,15 +170,64 @@ class CovarianceBuffer:
         self.array[IMU_DIM:, :IMU_DIM] = 0.0
         self.array[:n, :n] = Pl
         K = len(self.starts)
-        self.starts = [IMU_DIM + CLONE_DIM * k for k in range(K)]
-        self.free = [IMU_DIM + CLONE_DIM * k for k in range(self.n_slots - 1, K - 1, -1)]
+        pos = IMU_DIM
+        for entry in self.vars.values():
+            entry[0], entry[2] = pos, []
+            pos += entry[1]
+        self.starts = [pos + CLONE_DIM * k for k in range(K)]
+        N = self.array.shape[0]
+        self.free = [n + CLONE_DIM * j for j in range((N - n) // CLONE_DIM - 1, -1, -1)]
         self.version += 1
+
+    def _unused(self) -> int:
+        """Rows in no block and no free slot (padding of variables, or rows a packed variable
+        left): :meth:`compact` reclaims them."""
+        return self.array.shape[0] - self.dim - CLONE_DIM * len(self.free)
 
     def allocate(self) -> int:
         """A free slot's physical start (growing the array when none is left); its rows are zero."""
         if not self.free:
-            self._grow(2 * self.n_slots)
+            if self.vars and self._unused() >= CLONE_DIM:
+                self.compact()
+            if not self.free:
+                self._grow(2 * self.n_slots)
         return self.free.pop()
+
+    def _run(self, r: int) -> list[int] | None:
+        """``r`` free slots that are physically consecutive (their starts), or ``None``."""
+        f = sorted(self.free)
+        for i in range(len(f) - r + 1):
+            if f[i + r - 1] - f[i] == CLONE_DIM * (r - 1):
+                return f[i:i + r]
+        return None
+
+    def add_variable(self, name: str, size: int) -> int:
+        """Reserve ``size`` zero rows and columns for variable ``name`` (appended to the logical
+        order after the other variables); returns its physical start."""
+        r = -(-int(size) // CLONE_DIM)
+        run = self._run(r)
+        if run is None and self._unused() >= CLONE_DIM:
+            self.compact()
+            run = self._run(r)
+        if run is None:
+            self._grow(max(2 * self.n_slots, self.n_slots + r))
+            run = self._run(r)
+        for s in run:
+            self.free.remove(s)
+        self.vars[name] = [run[0], int(size), run]
+        self.var_dim += int(size)
+        self.version += 1
+        return run[0]
+
+    def remove_variable(self, name: str) -> None:
+        """Marginalise variable ``name``: zero its rows and columns, free the slots it held."""
+        s, d, run = self.vars.pop(name)
+        self.var_dim -= d
+        A = self.array
+        A[s:s + d] = 0.0
+        A[:, s:s + d] = 0.0
+        self.free.extend(run)
+        self.version += 1
 
     def _grow(self, slots: int) -> None:
         N_old = self.array.shape[0]
@@ -179,6 +246,25 @@ class CovarianceBuffer:
         A[s:s + CLONE_DIM] = rows
         A[:, s:s + CLONE_DIM] = rows.T  # P Jᵀ, and J P Jᵀ on the diagonal block (P symmetric)
         A[s:s + CLONE_DIM, s:s + CLONE_DIM] = rows[:, _POSE_ROWS]
+        self.starts.append(s)
+        self.version += 1
+        return s
+
+    def add_clone_correlated(self, row: int, j) -> int:
+        """Append a clone ``[δθ_c, p̃_c] = [δθ, p̃] + j x_row`` that also depends on the scalar
+        error at physical ``row`` (the time offset: ``j = [ω̂; v̂]``, :mod:`eskf.calibration`).
+
+        ``J P`` = ``P[pose] + j P[row]``, ``J P Jᵀ = (J P)[:, pose] + (J P)[:, row] jᵀ``; returns
+        the clone's start.
+        """
+        s = self.allocate()
+        A = self.array
+        j = np.asarray(j, dtype=float).reshape(CLONE_DIM)
+        rows = A.take(_POSE_ROWS, axis=0) + np.outer(j, A[row])  # J P (6, N); slot columns zero
+        Pcc = rows[:, _POSE_ROWS] + np.outer(rows[:, row], j)
+        A[s:s + CLONE_DIM] = rows
+        A[:, s:s + CLONE_DIM] = rows.T
+        A[s:s + CLONE_DIM, s:s + CLONE_DIM] = 0.5 * (Pcc + Pcc.T)
         self.starts.append(s)
         self.version += 1
         return s

@@ -1,7 +1,9 @@
 r"""The VIO-facing filter object: a streaming IMU buffer, propagate-and-clone, a sliding window.
 
-:class:`Filter` owns the nominal state, the error covariance ``P`` (15 + 6K) and the K cloned
-poses, and exposes what a visual-inertial pipeline calls from its driver callbacks:
+:class:`Filter` owns the nominal state, the error covariance ``P`` (15 + V + 6K), named state
+variables (:mod:`eskf.variables`: time offset, extrinsics, camera and IMU intrinsics, landmarks;
+``V`` their total size, 0 by default) and the K cloned poses, and exposes what a visual-inertial
+pipeline calls from its driver callbacks:
 
 * :meth:`Filter.feed_imu` — one sample or a burst, appended to a bounded buffer;
 * :meth:`Filter.propagate_to` / :meth:`Filter.propagate_and_clone` — propagation with the
@@ -11,6 +13,9 @@ poses, and exposes what a visual-inertial pipeline calls from its driver callbac
   :func:`eskf.update.ekf_update` against the current state and clones;
 * :meth:`Filter.marginalize`, a maximum window size (oldest-first by default);
 * :meth:`Filter.predict_pose` — a covariance-free, high-rate pose that leaves the filter unchanged;
+* state variables: :meth:`Filter.add_variable`, :meth:`Filter.add_variable_from_measurement`,
+  :meth:`Filter.marginalize_variable`, :meth:`Filter.variable`, :attr:`Filter.variables`,
+  :meth:`Filter.first_estimate` (``docs/vio-state.md``);
 * introspection: :attr:`Filter.t`, :attr:`Filter.window`, :attr:`Filter.buffer_span`,
   :attr:`Filter.counters`, :meth:`Filter.cov` of any named block (``"theta"``, ``"p"``,
   ``"clone3.p"``, ``"clone-1"`` …).
@@ -63,7 +68,26 @@ IMU gaps
 Camera–IMU time offset
     ``t_imu = t_cam + time_offset`` (OpenVINS' sign of ``t_d``): a camera frame stamped ``t_cam``
     on the camera clock was taken at ``t_cam + time_offset`` on the IMU clock. Clones carry the IMU
-    time; :attr:`window_camera` gives their camera stamps.
+    time; :attr:`window_camera` gives their camera stamps. Fixed by default; estimated online when
+    a :class:`~eskf.variables.TimeOffset` variable is in the state: the clone is then taken at
+    ``t_cam + t̂_d`` and correlated with ``t_d`` through its Jacobian ``[ω̂_I; v̂_G]``
+    (:func:`eskf.calibration.time_offset_clone_jacobian`).
+
+Linearisation (``linearization``)
+    ``"standard"`` (default): every Jacobian at the latest estimate. ``"fej"``: first-estimate
+    Jacobians (OpenVINS): the IMU transition of each propagation is
+    :func:`eskf.consistency.fej_transition` of the IMU first estimate at its start
+    (:attr:`imu_first_estimate`, the propagated value before the updates since) and the propagated
+    estimate at its end; first estimates are kept per clone (:attr:`clones_fej`) and per variable
+    (:meth:`first_estimate`), and a measurement hook must evaluate its Jacobians there (residuals
+    at the current estimate). ``"oc"``: observability-constrained EKF (msckf_vio):
+    :func:`eskf.consistency.oc_transition` with the same stored null state; hooks modify their
+    Jacobians with :func:`eskf.consistency.oc_measurement_jacobian` at :attr:`clones_fej`. Both
+    need a non-rotating frame with constant gravity. Why not on by default: FEJ/OC only restore the
+    unobservable directions when the *hooks* cooperate (``H N = 0`` needs their Jacobians at the
+    same first estimates), which the filter cannot do for them; a hook written for the standard
+    linearisation combined with an FEJ transition is linearised at two different points. The
+    default also keeps the 15 + 6K path unchanged (the propagator's in-place compiled call).
 
 Window
     ``max_clones`` (default 10) bounds the window; after a new clone exceeds it, clones are
@@ -82,7 +106,10 @@ Covariance storage and ``P``
     :meth:`update` write into it in place (a view taken before them shows their result);
     :meth:`propagate_and_clone`, :meth:`marginalize` and :meth:`trim_window` change the window, and a
     view taken before them is invalid afterwards (its shape is the old one and its contents are
-    unspecified): take ``filt.P`` again, or keep ``filt.P.copy()`` as a snapshot. Reading :attr:`P`
+    unspecified): take ``filt.P`` again, or keep ``filt.P.copy()`` as a snapshot. The logical layout is
+    ``[IMU (15), variables in insertion order, clone_0 … clone_{K-1}]``; a variable of size ``d``
+    occupies ``⌈d/6⌉`` slots until the next compaction packs it; :meth:`add_variable` and
+    :meth:`marginalize_variable` change the layout like a clone does. Reading :attr:`P`
     (and :meth:`propagate_to`'s and :meth:`update`'s results, whose ``P`` is that view) puts the
     slots back in window order first when a marginalisation left them out of order (``O(n²)``, once);
     :meth:`cov` and :meth:`sigma` read through the table without it.
@@ -94,6 +121,7 @@ import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
+from types import MappingProxyType
 from typing import NamedTuple
 
 import numpy as np
@@ -108,10 +136,12 @@ from .errors import (
     CloneIndexError,
     CovarianceError,
     CoverageError,
+    MeasurementError,
     NonFiniteTimeError,
     TimestampError,
 )
 from .propagator import PropagationResult
+from .propagator import _result as _propagation_result
 from .state import (
     BA,
     BG,
@@ -121,9 +151,8 @@ from .state import (
     ClonePose,
     NominalState,
     V,
-    block_slice,
-    clone_slice,
     n_clones,
+    parse_block_name,
 )
 from .state import P as P_
 from .update import (
@@ -142,6 +171,7 @@ from .update import (
     reset_attitudes,
     touched_columns,
 )
+from .variables import ImuIntrinsicsVar, TimeOffset, Variable
 
 __all__ = ["Filter", "FilterCounters", "StackedUpdateResult"]
 
@@ -155,6 +185,8 @@ OUT_OF_ORDER_POLICIES = ("error", "drop")
 LOOKAHEAD_POLICIES = ("require", "allow")
 _DEFAULT = object()
 WINDOW_POLICIES = ("oldest", "error", "manual")
+#: ``linearization`` options of :class:`Filter` (see "Linearisation" in the module docstring).
+LINEARIZATIONS = ("standard", "fej", "oc")
 
 
 class _FilterPropagationResult(PropagationResult):
@@ -300,6 +332,10 @@ class Filter:
         Default χ² gate of :meth:`update` (e.g. 0.99); ``None``: no gating.
     covariance_form : {"cholesky", "joseph"}, default "cholesky"
         Covariance update of :meth:`update` (accuracy and cost in :mod:`eskf.update`).
+    linearization : {"standard", "fej", "oc"}, default "standard"
+        Linearisation of the IMU transition (module docstring, "Linearisation"): latest estimate,
+        first-estimate Jacobians, or observability-constrained. ``"fej"``/``"oc"`` raise
+        :class:`~eskf.errors.ArgumentError` for a rotating frame or a gravity gradient.
 
     Examples
     --------
@@ -326,6 +362,7 @@ class Filter:
         extrapolation_limit: float = 0.0,
         chi2_probability: float | None = None,
         covariance_form: str = "cholesky",
+        linearization: str = "standard",
     ):
         model = getattr(propagator, "sample_model", "cubic")
         if model not in STENCIL_BEFORE:
@@ -366,7 +403,23 @@ class Filter:
         if chi2_probability is not None and not 0.0 < chi2_probability < 1.0:
             raise ArgumentError(f"chi2_probability must be in (0, 1) or None, got {chi2_probability!r}")
 
+        if linearization not in LINEARIZATIONS:
+            raise ArgumentError(f"linearization must be one of {LINEARIZATIONS}, got {linearization!r}")
+        self._g_lin = None
+        if linearization != "standard":
+            from .consistency import _gravity_of
+
+            self._g_lin = _gravity_of(propagator.frame)  # non-rotating, constant gravity (else ArgumentError)
+
         self.propagator = propagator
+        self.linearization = linearization
+        self._fej_on = linearization != "standard"
+        self._vars: dict[str, Variable] = {}
+        self._td_name: str | None = None  # the TimeOffset variable, if any
+        self._intr_name: str | None = None  # the ImuIntrinsicsVar, if any
+        self._intr_fixed = None  # intrinsics kept as constants after marginalising their variable
+        self._imu_fej = state  # IMU first estimate at the filter time (x̂_{k|k-1}; FEJ/OC only)
+        self._last_phi = None  # Φ of the last propagation (FEJ/OC/intrinsics paths)
         self.time_offset = float(time_offset)
         self.max_clones = None if max_clones is None else int(max_clones)
         self.window_policy = window_policy
@@ -395,6 +448,9 @@ class Filter:
         for k, c in enumerate(clones):
             self._cq[k] = c.q
             self._cp[k] = c.p
+        if self._fej_on:  # first estimates of the clones (their value when cloned)
+            self._cq_fej = self._cq.copy()
+            self._cp_fej = self._cp.copy()
         self._clones_cache: tuple[ClonePose, ...] | None = tuple(clones)
         self._counters = FilterCounters()
         # IMU buffer: rows [b0, b1) of _bt (time), _bw (omega_m) and _ba (accel_m); separate arrays so
@@ -411,7 +467,10 @@ class Filter:
         return (
             f"Filter(t={self.t!r}, clones={len(self._clone_t)}, buffer={self.buffer_size} samples"
             + (f" [{float(span[0])!r}, {float(span[1])!r}] s" if span else "")
-            + f", time_offset={self.time_offset!r})"
+            + f", time_offset={self.time_offset!r}"
+            + (f", variables={list(self._vars)}" if self._vars else "")
+            + (f", linearization={self.linearization!r}" if self._fej_on else "")
+            + ")"
         )
 
     # ------------------------------------------------------------------ introspection
@@ -427,7 +486,8 @@ class Filter:
 
     @property
     def P(self) -> np.ndarray:
-        """Error covariance (15 + 6K, 15 + 6K) in window order: a read-only view of the live array.
+        """Error covariance (15 + V + 6K, same) ``[IMU (15), variables in insertion order (V),
+        clone_0 … clone_{K-1}]``: a read-only view of the live array.
 
         Valid until the window changes (:meth:`propagate_and_clone`, :meth:`marginalize`,
         :meth:`trim_window`); :meth:`propagate_to` and :meth:`update` change it in place. Keep
@@ -490,24 +550,57 @@ class Filter:
         """A snapshot of the counters (see :class:`FilterCounters`)."""
         return replace(self._counters)
 
-    def block(self, name: str) -> slice:
-        """Slice of a named error-state block in :attr:`P` (window order); clone indices may be
-        negative (``"clone-1.p"``)."""
-        if name.startswith("clone-"):
-            head, dot, sub = name.partition(".")
-            try:
-                k = int(head[5:])
-            except ValueError:
-                raise BlockKeyError(f"unknown error-state block {name!r}") from None
+    def _resolve(self, name: str) -> tuple[str, object, int, int]:
+        """The one resolver of block names (``cov``, ``sigma``, ``block``, ``Measurement.H``):
+        ``(kind, ident, offset, size)`` with ``kind`` ``"imu"`` (ident ``None``, offset = start),
+        ``"clone"`` (ident = the clone's index ``0 <= k < K``) or ``"var"`` (ident = the variable's
+        name), ``offset`` within that block."""
+        if not isinstance(name, str):
+            raise BlockKeyError(f"block names are strings, got {name!r}")
+        kind, k, sub = parse_block_name(name)
+        if kind == "imu":
+            sl = ERROR_BLOCKS[name]
+            return "imu", None, sl.start, sl.stop - sl.start
+        if kind == "clone":
             K = len(self._clone_t)
-            if not -K <= k < 0:
-                raise CloneIndexError(f"clone index {k} out of range for a window of {K} clones")
-            name = f"clone{k + K}" + (dot + sub if dot else "")
-        sl = block_slice(name)
-        n = self._cov.dim
-        if sl.stop > n:
-            raise CloneIndexError(f"block {name!r} is outside the error state of dimension {n}")
-        return sl
+            if not -K <= k < K:
+                raise CloneIndexError(f"block {name!r}: clone index {k} out of range for a window of {K} clones")
+            if sub is None:
+                return "clone", k % K, 0, CLONE_DIM
+            return "clone", k % K, (0 if sub == "theta" else 3), 3
+        head, dot, sub = name.partition(".")
+        var = self._vars.get(head)
+        if var is None:
+            raise BlockKeyError(
+                f"unknown error-state block {name!r}; expected one of {sorted(ERROR_BLOCKS)}, "
+                f"'clone<k>[.theta|.p]' or a variable {list(self._vars)}"
+            )
+        if not dot:
+            return "var", head, 0, var.size
+        sl = var.blocks.get(sub)
+        if sl is None:
+            raise BlockKeyError(
+                f"unknown block {sub!r} of variable {head!r} ({type(var).__name__}); expected one of {list(var.blocks)}"
+            )
+        return "var", head, sl.start, sl.stop - sl.start
+
+    def block(self, name: str) -> slice:
+        """Slice of a named error-state block in :attr:`P` (logical layout ``[IMU, variables,
+        clones]``); clone indices may be negative (``"clone-1.p"``), variables are addressed by
+        name and sub-block (``"cam0"``, ``"cam0.theta"``)."""
+        kind, ident, off, size = self._resolve(name)
+        if kind == "imu":
+            return slice(off, off + size)
+        V = self._cov.var_dim
+        if kind == "clone":
+            start = IMU_DIM + V + CLONE_DIM * ident + off
+            return slice(start, start + size)
+        start = IMU_DIM
+        for vname, entry in self._cov.vars.items():
+            if vname == ident:
+                break
+            start += entry[1]
+        return slice(start + off, start + off + size)
 
     def _columns(self, name: str) -> tuple[int, int]:
         """``(start, size)`` of a named block in the covariance array (the block table; cached per layout)."""
@@ -521,9 +614,11 @@ class Filter:
         if sl is not None:
             hit = sl.start, sl.stop - sl.start
         else:
-            sl = self.block(name)
-            k, off = divmod(sl.start - IMU_DIM, CLONE_DIM)
-            hit = self._cov.starts[k] + off, sl.stop - sl.start
+            kind, ident, off, size = self._resolve(name)
+            if kind == "clone":
+                hit = self._cov.starts[ident] + off, size
+            else:
+                hit = self._cov.vars[ident][0] + off, size
         cache[1][name] = hit
         return hit
 
@@ -534,7 +629,9 @@ class Filter:
         ----------
         name, other : str
             ``"theta"`` [rad²], ``"bg"``, ``"v"``, ``"ba"``, ``"p"`` [m²], ``"clone{k}"`` (6×6),
-            ``"clone{k}.theta"``, ``"clone{k}.p"``; negative ``k`` counts from the newest clone.
+            ``"clone{k}.theta"``, ``"clone{k}.p"``; negative ``k`` counts from the newest clone;
+            a variable's name (``"td"``, ``"cam0"``) or sub-block (``"cam0.theta"``,
+            :attr:`eskf.variables.Variable.blocks`).
 
         Returns
         -------
@@ -547,6 +644,263 @@ class Filter:
     def sigma(self, name: str) -> np.ndarray:
         """Standard deviations of a named block (square root of the diagonal of :meth:`cov`)."""
         return np.sqrt(np.diag(self.cov(name)))
+
+    # ------------------------------------------------------------------ variables (issue 16)
+    @property
+    def time_offset(self) -> float:
+        """Camera–IMU time offset ``t_d`` [s] (``t_imu = t_cam + t_d``): the estimate of the
+        :class:`~eskf.variables.TimeOffset` variable when one is in the state, else the fixed
+        value given at construction (assignable then)."""
+        name = self._td_name
+        return self._time_offset if name is None else self._vars[name].t_d
+
+    @time_offset.setter
+    def time_offset(self, value: float) -> None:
+        if self._td_name is not None:
+            raise ArgumentError(
+                f"the time offset is the state variable {self._td_name!r}: it changes through updates, "
+                "not by assignment (marginalize_variable() it first to fix it)"
+            )
+        value = float(value)
+        if not math.isfinite(value):
+            raise ArgumentError(f"time_offset must be finite, got {value!r}")
+        self._time_offset = value
+
+    @property
+    def variables(self) -> Mapping[str, Variable]:
+        """Read-only live mapping of variable name → current value, in insertion order (the order
+        of their blocks in :attr:`P`)."""
+        return MappingProxyType(self._vars)
+
+    def variable(self, name: str) -> Variable:
+        """Current value of variable ``name`` (immutable; :mod:`eskf.variables`)."""
+        try:
+            return self._vars[name]
+        except (KeyError, TypeError):
+            raise BlockKeyError(f"no variable {name!r} in the state; variables: {list(self._vars)}") from None
+
+    def first_estimate(self, name: str) -> Variable:
+        """First estimate of variable ``name`` (its value when added, or after its initialisation
+        from a measurement): where an FEJ measurement hook linearises its Jacobians."""
+        return self.variable(name).first_estimate
+
+    @property
+    def imu_first_estimate(self) -> NominalState:
+        """IMU state at the filter time as propagated, before any update since (``x̂_{k|k-1}``):
+        the FEJ linearisation point of the IMU and OC's null state. With
+        ``linearization="standard"`` first estimates are not tracked: the current state."""
+        return self._imu_fej if self._fej_on else self._state
+
+    @property
+    def clones_fej(self) -> tuple[ClonePose, ...]:
+        """The window at the clones' first estimates (their value when cloned), oldest first:
+        what an FEJ (or OC) hook evaluates its clone Jacobians at (the residual uses
+        :attr:`clones`). With ``linearization="standard"``: :attr:`clones`."""
+        if not self._fej_on:
+            return self.clones
+        K = len(self._clone_t)
+        q, p = self._cq_fej[:K].copy(), self._cp_fej[:K].copy()
+        q.setflags(write=False)
+        p.setflags(write=False)
+        return tuple(_clone_pose(t, q[k], p[k]) for k, t in enumerate(self._clone_t))
+
+    @property
+    def last_transition(self) -> np.ndarray | None:
+        """``Φ`` (15, 15) the last propagation applied to the IMU rows when it was not the
+        propagator's own (FEJ, OC, IMU intrinsics), else ``None`` (then it is the propagator's,
+        :attr:`eskf.propagator.PropagationResult.Phi`)."""
+        return None if self._last_phi is None else self._last_phi.copy()
+
+    def _check_new_name(self, name) -> None:
+        if not isinstance(name, str) or not name:
+            raise ArgumentError(f"a variable name must be a non-empty string, got {name!r}")
+        if name in ERROR_BLOCKS or name.startswith("clone") or "." in name:
+            raise ArgumentError(
+                f"variable name {name!r} collides with the IMU/clone block names ({sorted(ERROR_BLOCKS)}, "
+                "'clone<k>') or contains '.' (the sub-block separator)"
+            )
+        if name in self._vars:
+            raise ArgumentError(f"the state already has a variable {name!r}")
+
+    def _check_new_variable(self, name, var) -> None:
+        self._check_new_name(name)
+        if not isinstance(var, Variable):
+            raise ArgumentTypeError(f"variable {name!r} must be an eskf.variables.Variable, got {type(var).__name__}")
+        if isinstance(var, TimeOffset) and self._td_name is not None:
+            raise ArgumentError(f"the state already has a time offset ({self._td_name!r})")
+        if isinstance(var, ImuIntrinsicsVar) and self._intr_name is not None:
+            raise ArgumentError(f"the state already has IMU intrinsics ({self._intr_name!r})")
+
+    def _register(self, name, var) -> None:
+        self._vars[name] = var
+        if isinstance(var, TimeOffset):
+            self._td_name = name
+        elif isinstance(var, ImuIntrinsicsVar):
+            self._intr_name = name
+            self._intr_fixed = None
+
+    def add_variable(self, name: str, var: Variable, cov, cross: Mapping[str, np.ndarray] | None = None) -> None:
+        """Add a variable to the state with a prior.
+
+        Parameters
+        ----------
+        name : str
+            New block name (not an IMU block, not ``"clone…"``, no ``"."``).
+        var : eskf.variables.Variable
+            Its value (estimate; its first estimate is kept for FEJ). At most one
+            :class:`~eskf.variables.TimeOffset` and one :class:`~eskf.variables.ImuIntrinsicsVar`.
+        cov : array_like, shape (d, d)
+            Prior covariance (finite, symmetric, PSD) in the variable's error units.
+        cross : mapping of block name → array_like (d, k), optional
+            Cross-covariance with existing blocks (``"p"``, ``"clone-1"``, another variable…);
+            default zero. The joint covariance must stay PSD.
+
+        Raises
+        ------
+        ArgumentError
+            A bad or taken name, wrong shapes (:class:`~eskf.errors.ArgumentTypeError` for a value
+            that is not a Variable).
+        CovarianceError
+            ``cov`` (or the joint covariance with ``cross``) not finite, symmetric or PSD; the
+            filter is then unchanged.
+        """
+        self._check_new_variable(name, var)
+        d = var.size
+        C = np.array(cov, dtype=float)
+        if C.shape != (d, d):
+            raise ArgumentError(f"cov of variable {name!r} ({type(var).__name__}) must have shape ({d}, {d}), got {C.shape}")
+        if check_input_covariance(C, f"cov of {name!r}", float(getattr(self.propagator, "psd_tolerance", 1e-9))):
+            C = 0.5 * (C + C.T)
+        blocks = []
+        for bname, X in (cross or {}).items():
+            if bname == name:
+                raise ArgumentError(f"cross of {name!r} names the variable itself; put its covariance in cov")
+            _, size = self._columns(bname)  # validates the name
+            X = np.array(X, dtype=float)
+            if X.shape != (d, size):
+                raise ArgumentError(f"cross[{bname!r}] of variable {name!r} must have shape ({d}, {size}), got {X.shape}")
+            if not np.isfinite(X).all():
+                raise CovarianceError(f"cross[{bname!r}] of variable {name!r} is not finite")
+            blocks.append((bname, X))
+        s = self._cov.add_variable(name, d)
+        A = self._cov.array
+        A[s:s + d, s:s + d] = C
+        for bname, X in blocks:
+            c0, size = self._columns(bname)
+            A[s:s + d, c0:c0 + size] = X
+            A[c0:c0 + size, s:s + d] = X.T
+        if blocks:
+            try:
+                check_input_covariance(self._cov.logical(), "the covariance with the new variable",
+                                       float(getattr(self.propagator, "psd_tolerance", 1e-9)))
+            except CovarianceError as exc:
+                self._cov.remove_variable(name)
+                raise CovarianceError(f"add_variable({name!r}): cov and cross make {exc}") from None
+        self._register(name, var)
+
+    def add_variable_from_measurement(
+        self, name: str, var: Variable, H_x, H_f, r, R, method: str = "invertible", chi2_probability: float = 0.95,
+    ) -> bool:
+        """Add a variable initialised from a measurement ``r = H_x δx + H_f δf + n`` (OpenVINS'
+        ``StateHelper::initialize`` / ``initialize_invertible``; :mod:`eskf.landmarks`).
+
+        Parameters
+        ----------
+        name, var
+            As :meth:`add_variable`; ``var`` is the initial guess the residual was formed at.
+        H_x : mapping of block name → ndarray (m, k), or ndarray (m, n)
+            Jacobian with respect to the existing error state (as :attr:`Measurement.H`).
+        H_f : array_like, shape (m, d)
+            Jacobian with respect to the new variable's error.
+        r : array_like, shape (m,)
+            Residual ``z − h(x̂, f̂)``.
+        R : array_like, shape (m, m)
+            Measurement noise (symmetric positive definite).
+        method : {"invertible", "delayed"}
+            ``"invertible"``: ``m = d``, ``H_f`` invertible; nothing else changes. ``"delayed"``:
+            ``m > d``; the ``m − d`` rows independent of ``f`` update the existing state after a χ²
+            test.
+        chi2_probability : float, default 0.95
+            Confidence of the delayed case's χ² test (OpenVINS' 0.95, multiplier 1).
+
+        Returns
+        -------
+        bool
+            ``False`` when the delayed χ² test rejected the measurement (nothing changed).
+            Otherwise the variable is in the state at ``var ⊞ δf̂`` (that value is also its first
+            estimate), and (delayed) the other blocks are corrected.
+        """
+        from .landmarks import initialize_delayed, initialize_invertible
+
+        self._check_new_variable(name, var)
+        if method not in ("invertible", "delayed"):
+            raise ArgumentError(f"method must be 'invertible' or 'delayed', got {method!r}")
+        if not 0.0 < chi2_probability < 1.0:
+            raise ArgumentError(f"chi2_probability must be in (0, 1), got {chi2_probability!r}")
+        meas = Measurement(r, H_x, R, f"initialisation of {name!r}")  # shapes of r and R
+        r, R = meas.residual, meas.R
+        m, d = r.size, var.size
+        H_f = np.atleast_2d(np.asarray(H_f, dtype=float))
+        if H_f.shape != (m, d):
+            raise ArgumentError(f"H_f must have shape ({m}, {d}), got {H_f.shape}")
+        if method == "invertible" and m != d:
+            raise ArgumentError(f"the invertible case needs m = d = {d} rows, got {m}; use method='delayed'")
+        if not (np.isfinite(r).all() and np.isfinite(H_f).all()):
+            raise MeasurementError(f"initialisation of {name!r}: r and H_f must be finite")
+        check_input_covariance(R, "R", 0.0)
+        _blas()
+        with single_threaded_blas():
+            s = self._cov.add_variable(name, d)  # zero rows: the functions below see an f-free P
+            try:
+                cols, Hc = self._touched(meas.H, m, meas.name)
+                A = self._cov.array
+                N = A.shape[0]
+                if method == "invertible":
+                    P_aug, df = initialize_invertible(A, cols, Hc, H_f, r, R)
+                    dx = np.zeros(N)
+                    accepted = True
+                else:
+                    res = initialize_delayed(A, cols, Hc, H_f, r, R, confidence=chi2_probability)
+                    accepted = res.accepted
+                    if accepted:
+                        P_aug, dx, df = res.P, res.dx[:N].copy(), res.dx[N:]
+            except BaseException:
+                self._cov.remove_variable(name)
+                raise
+            if not accepted:
+                self._cov.remove_variable(name)
+                return False
+            A[:N, :N] = P_aug[:N, :N]
+            A[s:s + d, :N] = P_aug[N:, :N]
+            A[:N, s:s + d] = P_aug[:N, N:]
+            A[s:s + d, s:s + d] = P_aug[N:, N:]
+            dx[s:s + d] = df
+            self._register(name, var)
+            self._inject(dx)
+            self._vars[name] = self._vars[name].with_first_estimate()
+        return True
+
+    def marginalize_variable(self, name: str) -> Variable:
+        """Remove variable ``name`` and its rows/columns from ``P`` (other blocks unchanged).
+
+        A marginalised :class:`~eskf.variables.TimeOffset` becomes the fixed :attr:`time_offset`
+        (its last estimate); marginalised IMU intrinsics keep correcting the samples as constants.
+
+        Returns
+        -------
+        Variable
+            Its last value.
+        """
+        var = self.variable(name)
+        self._cov.remove_variable(name)
+        del self._vars[name]
+        if name == self._td_name:
+            self._td_name = None
+            self._time_offset = var.t_d
+        elif name == self._intr_name:
+            self._intr_name = None
+            self._intr_fixed = var.intrinsics
+        return var
 
     # ------------------------------------------------------------------ IMU buffer
     def _view(self):
@@ -829,10 +1183,13 @@ class Filter:
         plan = self._plan(t, strict=True)
         i0, i1 = self._b0 + plan.i0, self._b0 + plan.i1
         A = self._cov.array
-        res = self.propagator.propagate(
-            self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
-            extrapolation_limit=self._extrapolation_limit(plan), out=A, check_P=False,
-        )
+        if self._fej_on or self._intr_name is not None or self._intr_fixed is not None:
+            res = self._propagate_vio(t, i0, i1, self._extrapolation_limit(plan))
+        else:
+            res = self.propagator.propagate(
+                self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
+                extrapolation_limit=self._extrapolation_limit(plan), out=A, check_P=False,
+            )
         self._state = res.state
         c = self._counters
         c.propagations += 1
@@ -845,6 +1202,53 @@ class Filter:
             logger.debug("held the IMU over %.6g s to reach t=%r s", plan.extrapolated, t)
         self._trim(plan.k_end)
         return res
+
+    def _propagate_vio(self, t: float, i0: int, i1: int, lim):
+        """Propagation with a modified ``Φ`` (FEJ/OC) or IMU intrinsics (:mod:`eskf.vio_propagation`):
+        ``Φ`` and ``Qd`` over the call, then only the IMU rows and columns of the array change."""
+        from .vio_propagation import apply_imu_transition, propagate_with_intrinsics
+
+        state0 = self._state
+        A = self._cov.array
+        bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
+        Phi_xi = iota = None
+        intr = None
+        if self._intr_name is not None:
+            intr = self._vars[self._intr_name].intrinsics
+        elif self._intr_fixed is not None:
+            intr = self._intr_fixed
+        if intr is None:
+            res = self.propagator.propagate(state0, A[:IMU_DIM, :IMU_DIM].copy(), bt, bw, ba, t_end=t,
+                                            extrapolation_limit=lim, check_P=False)
+            state1, Phi, Qd = res.state, np.array(res.Phi), res.Qd
+            info = (res.n_samples_used, res.n_steps, res.n_duplicates, res.n_gaps, res.max_dt)
+        else:
+            augmented = self._intr_name is not None
+            with single_threaded_blas():
+                state1, Phi_a, Q_a, info = propagate_with_intrinsics(
+                    self.propagator, state0, intr, bt, bw, ba, t, lim, augmented=augmented)
+            Phi, Qd = Phi_a[:IMU_DIM, :IMU_DIM].copy(), Q_a[:IMU_DIM, :IMU_DIM]
+            if augmented:
+                Phi_xi = Phi_a[:IMU_DIM, IMU_DIM:]
+                iota = self._cov.vars[self._intr_name][0]
+        if self.linearization == "fej":
+            from .consistency import fej_transition
+
+            Phi = fej_transition(Phi, self._imu_fej, state1, self._g_lin, t - state0.t)
+        elif self.linearization == "oc":
+            from .consistency import oc_transition
+
+            Phi = oc_transition(Phi, self._imu_fej, state1, self._g_lin)
+        with single_threaded_blas():
+            apply_imu_transition(A, Phi, Qd, Phi_xi, iota)
+        self._imu_fej = state1
+        self._last_phi = Phi
+        from .health import check_covariance
+
+        health = check_covariance(A[:IMU_DIM, :IMU_DIM], tol=self.propagator.psd_tolerance,
+                                  where=f"after propagation to t={t!r} s", exact=False)
+        n_used, n_steps, n_dup, n_gaps, max_dt = info
+        return _propagation_result(state1, A, Phi, n_used, n_steps, n_dup, n_gaps, max_dt, health, None, Qd)
 
     def predict_pose(self, t: float) -> NominalState:
         """Covariance-free prediction of the nominal state at ``t`` [s, IMU clock] (high-rate output).
@@ -900,13 +1304,22 @@ class Filter:
             )
         self._propagate(t_imu)
         state = self._state
-        self._cov.add_clone()
+        if self._td_name is None:
+            self._cov.add_clone()
+        else:
+            self._cov.add_clone_correlated(self._cov.vars[self._td_name][0], self._time_offset_jacobian(state))
         K = len(times)
         if K == self._cq.shape[0]:
             self._cq = np.concatenate([self._cq, np.zeros_like(self._cq)])
             self._cp = np.concatenate([self._cp, np.zeros_like(self._cp)])
+            if self._fej_on:
+                self._cq_fej = np.concatenate([self._cq_fej, np.zeros_like(self._cq_fej)])
+                self._cp_fej = np.concatenate([self._cp_fej, np.zeros_like(self._cp_fej)])
         self._cq[K] = state.q
         self._cp[K] = state.p
+        if self._fej_on:
+            self._cq_fej[K] = state.q
+            self._cp_fej[K] = state.p
         times.append(t_imu)
         self._clone_cam_t.append(t_cam)
         self._clones_cache = None
@@ -916,6 +1329,31 @@ class Filter:
             while self.max_clones is not None and len(times) > self.max_clones:
                 self.marginalize(0 if policy == "oldest" else int(policy(self)))
         return clone
+
+    def _time_offset_jacobian(self, state: NominalState) -> np.ndarray:
+        """``[ω̂_I; v̂_G]`` (6,): the new clone's Jacobian with respect to ``t̃_d``
+        (:func:`eskf.calibration.time_offset_clone_jacobian`), at the propagated state at the clone
+        time — the clone's first estimate, so the same under FEJ. ``ω̂`` from the buffered samples
+        interpolated at that time with the propagator's sample model (corrected by the IMU
+        intrinsics when they are in the state)."""
+        from .calibration import clone_rates
+        from .propagator import interpolate_samples
+
+        t, w, a = self._view()
+        u = np.concatenate([w, a], axis=1)
+        model = self.propagator.sample_model
+        if model == "hold":
+            k = max(int(t.searchsorted(state.t, side="right")) - 1, 0)
+            u_t = u[k]
+        else:
+            u_t = interpolate_samples(t, u, np.array([state.t]), model)[0]
+        intr = None
+        if self._intr_name is not None:
+            intr = self._vars[self._intr_name].intrinsics
+        elif self._intr_fixed is not None:
+            intr = self._intr_fixed
+        w_I, v_G = clone_rates(self.propagator.frame, state, u_t[:3], u_t[3:], intr)
+        return np.concatenate([w_I, v_G])
 
     def trim_window(self) -> tuple[ClonePose, ...]:
         """Marginalise the oldest clones until the window holds at most ``max_clones`` (what
@@ -967,6 +1405,9 @@ class Filter:
         self._cov.remove(k)
         self._cq[k:K - 1] = self._cq[k + 1:K]
         self._cp[k:K - 1] = self._cp[k + 1:K]
+        if self._fej_on:
+            self._cq_fej[k:K - 1] = self._cq_fej[k + 1:K]
+            self._cp_fej[k:K - 1] = self._cp_fej[k + 1:K]
         self._clone_t.pop(k)
         self._clone_cam_t.pop(k)
         self._clones_cache = None
@@ -1134,12 +1575,26 @@ class Filter:
             self._cq[:K] = q_all[1:]
             self._cp[:K] += dx[att[1:, None] + np.arange(3, 6)]
             self._clones_cache = None
+        if self._vars:
+            att = np.concatenate([att, self._inject_variables(dx)])
         reset_attitudes(self._cov.array, dx, att)
+
+    def _inject_variables(self, dx: np.ndarray) -> np.ndarray:
+        """``var ⊞ dx[block]`` for every variable (first estimates kept); returns the physical
+        starts of their rotation errors (for the Γ reset)."""
+        rot = []
+        new = {}
+        for name, (s, d, _) in self._cov.vars.items():
+            var = self._vars[name]
+            new[name] = var.boxplus(dx[s:s + d])
+            rot.extend(s + o for o in var.rotation_offsets)
+        self._vars.update(new)
+        return np.array(rot, dtype=np.intp)
 
     # ------------------------------------------------------------------ misc
     @property
     def dim(self) -> int:
-        """Dimension of the error state, ``15 + 6K``."""
+        """Dimension of the error state, ``15 + V + 6K`` (``V``: the variables' sizes)."""
         return self._cov.dim
 
     def clone_block(self, k: int) -> slice:
@@ -1147,4 +1602,5 @@ class Filter:
         K = len(self._clone_t)
         if not -K <= k < K:
             raise CloneIndexError(f"clone index {k} out of range for a window of {K} clones")
-        return clone_slice(k % K)
+        start = IMU_DIM + self._cov.var_dim + CLONE_DIM * (k % K)
+        return slice(start, start + CLONE_DIM)

@@ -30,6 +30,7 @@ __all__ = [
     "NOISE_BLOCKS",
     "clone_slice",
     "block_slice",
+    "parse_block_name",
     "n_clones",
     "NominalState",
     "ClonePose",
@@ -78,22 +79,60 @@ def clone_slice(k: int, block: str | None = None) -> slice:
     raise BlockKeyError(f"unknown clone block {block!r}; expected 'theta' or 'p'")
 
 
-def block_slice(name: str) -> slice:
-    """Slice of a named block: ``"theta" | "bg" | "v" | "ba" | "p"`` or ``"clone{k}[.theta|.p]"``."""
+_BLOCK_NAMES_HINT = f"expected one of {sorted(ERROR_BLOCKS)} or 'clone<k>[.theta|.p]'"
+
+
+def parse_block_name(name: str) -> tuple[str, int | None, str | None]:
+    """Split an error-state block name: the one parser of block names (``Filter.cov``, ``H``).
+
+    Returns
+    -------
+    (kind, k, sub)
+        ``("imu", None, name)`` for ``"theta" | "bg" | "v" | "ba" | "p"``;
+        ``("clone", k, sub)`` for ``"clone{k}[.theta|.p]"`` (``k`` may be negative: counted from
+        the newest clone; ``sub`` ``None``, ``"theta"`` or ``"p"``);
+        ``("other", None, name)`` for anything else (a variable name, resolved by its owner).
+
+    Raises
+    ------
+    BlockKeyError
+        A name starting with ``"clone"`` that is not a clone block.
+    """
     if name in ERROR_BLOCKS:
-        return ERROR_BLOCKS[name]
-    if name.startswith("clone"):
-        head, _, sub = name.partition(".")
+        return "imu", None, name
+    if isinstance(name, str) and name.startswith("clone"):
+        head, dot, sub = name.partition(".")
         try:
             k = int(head[5:])
         except ValueError:
-            raise BlockKeyError(
-                f"unknown error-state block {name!r}; expected one of {sorted(ERROR_BLOCKS)} or 'clone<k>[.theta|.p]'"
-            ) from None
-        return clone_slice(k, sub or None)
-    raise BlockKeyError(
-        f"unknown error-state block {name!r}; expected one of {sorted(ERROR_BLOCKS)} or 'clone<k>[.theta|.p]'"
-    )
+            raise BlockKeyError(f"unknown error-state block {name!r}; {_BLOCK_NAMES_HINT}") from None
+        if dot and sub not in ("theta", "p"):
+            raise BlockKeyError(f"unknown clone block {sub!r} in {name!r}; expected 'theta' or 'p'")
+        return "clone", k, (sub if dot else None)
+    return "other", None, name
+
+
+def block_slice(name: str, n_clones: int | None = None) -> slice:
+    """Slice of a named block: ``"theta" | "bg" | "v" | "ba" | "p"`` or ``"clone{k}[.theta|.p]"``
+    in the layout ``[IMU (15), clone_0 … clone_{K-1}]``.
+
+    Parameters
+    ----------
+    name : str
+    n_clones : int, optional
+        Number of clones ``K``: with it, a negative ``k`` counts from the newest clone
+        (``"clone-1.p"``) and ``k`` is checked against the window (:class:`CloneIndexError`).
+    """
+    kind, k, sub = parse_block_name(name)
+    if kind == "imu":
+        return ERROR_BLOCKS[name]
+    if kind == "clone":
+        if n_clones is not None:
+            if not -n_clones <= k < n_clones:
+                raise CloneIndexError(f"block {name!r}: clone index {k} out of range for a window of {n_clones} clones")
+            k %= n_clones
+        return clone_slice(k, sub)
+    raise BlockKeyError(f"unknown error-state block {name!r}; {_BLOCK_NAMES_HINT}")
 
 
 def n_clones(dim: int) -> int:

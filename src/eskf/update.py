@@ -5,7 +5,9 @@ a :class:`Measurement` — residual ``r = z − h(x̂)``, Jacobian ``H = ∂h/�
 full width) and noise ``R`` — or ``None`` to skip. :func:`ekf_update` then
 
 1. assembles ``H`` (m, n) from its blocks (``"theta"``, ``"bg"``, ``"v"``, ``"ba"``, ``"p"``,
-   ``"clone{k}"``, ``"clone{k}.theta"``, ``"clone{k}.p"``);
+   ``"clone{k}"``, ``"clone{k}.theta"``, ``"clone{k}.p"``; a negative ``k`` counts from the newest
+   clone, ``"clone-1.p"``, as in :meth:`eskf.filter.Filter.cov`; the filter also accepts its
+   variables' names, :mod:`eskf.variables`);
 2. computes ``S = H P Hᵀ + R``, the NIS ``rᵀ S⁻¹ r`` and, optionally, rejects the update when the
    NIS exceeds the χ² quantile (``chi2_probability``);
 3. ``K = P Hᵀ S⁻¹``, ``δx̂ = K r`` and ``P⁺ = P − W Wᵀ`` with ``W = P Hᵀ L⁻ᵀ``, ``S = L Lᵀ``
@@ -67,7 +69,15 @@ from .errors import (
     MeasurementError,
     NonFiniteError,
 )
-from .state import CLONE_DIM, IMU_DIM, ClonePose, NominalState, block_slice, n_clones
+from .state import (
+    CLONE_DIM,
+    IMU_DIM,
+    ClonePose,
+    NominalState,
+    block_slice,
+    n_clones,
+    parse_block_name,
+)
 
 __all__ = [
     "Measurement",
@@ -222,7 +232,7 @@ def assemble_jacobian(H, n: int, m: int, name: str = "") -> np.ndarray:
     if isinstance(H, Mapping):
         out = np.zeros((m, n))
         for bname, block in H.items():
-            sl = block_slice(bname)
+            sl = _window_slice(bname, n)
             if sl.stop > n:
                 raise MeasurementError(
                     f"{what}: H block {bname!r} needs an error state of dimension {sl.stop}, P has {n} "
@@ -239,6 +249,18 @@ def assemble_jacobian(H, n: int, m: int, name: str = "") -> np.ndarray:
     if H.shape != (m, n):
         raise MeasurementError(f"{what}: H must have shape ({m}, {n}), got {H.shape}")
     return H
+
+
+def _window_slice(bname: str, n: int) -> slice:
+    """:func:`eskf.state.block_slice` in the layout ``[IMU, clone_0 … clone_{K-1}]`` of dimension
+    ``n``: a negative clone index counts from the newest clone (``"clone-1.p"``, as in
+    :meth:`eskf.filter.Filter.cov`); a positive one beyond the window is left to the caller's
+    dimension check (a :class:`MeasurementError` naming the dimension)."""
+    kind, k, _ = parse_block_name(bname)
+    if kind == "clone" and k < 0:
+        K = (n - IMU_DIM) // CLONE_DIM if n >= IMU_DIM and not (n - IMU_DIM) % CLONE_DIM else 0
+        return block_slice(bname, K)
+    return block_slice(bname)
 
 
 #: Largest accepted ``max |R − Rᵀ|`` of a measurement noise, relative to its largest entry (as for P).
@@ -332,7 +354,7 @@ def touched_columns(H, m: int, n: int, resolve=None, name: str = "") -> tuple[np
         starts, blocks = [], []
         for bname, block in H.items():
             if resolve is None:
-                sl = block_slice(bname)
+                sl = _window_slice(bname, n)
                 if sl.stop > n:
                     raise MeasurementError(
                         f"{what}: H block {bname!r} needs an error state of dimension {sl.stop}, P has {n} "
