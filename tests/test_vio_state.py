@@ -587,3 +587,29 @@ def test_filter_observability_nullspace(lin, expected):
     dim = int(np.sum(rel < 1e-10))
     assert dim == expected, f"{lin}: null space {dim}, expected {expected}; σ/σ_max = {rel[-6:]}"
     assert rel[-expected - 1] > 1e-5
+
+
+def test_predict_pose_uses_the_imu_intrinsics():
+    prop = Propagator(FRAME, NOISE, backend="reference", sample_model="linear")
+    f = _filter(prop)
+    f.add_variable("imu", ImuIntrinsicsVar(INTR), np.eye(24) * 1e-6)
+    pred = f.predict_pose(0.05)
+    f.propagate_to(0.05)
+    np.testing.assert_allclose(pred.boxminus(f.state), 0.0, atol=1e-12)
+
+
+# ------------------------------------------------------------------ documentation
+def test_vio_state_page_example_runs(tmp_path, monkeypatch):
+    """The ```python block of docs/vio-state.md executes (its asserts included)."""
+    import re
+    import runpy
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "vio-state.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    for i, code in enumerate(blocks):
+        path = tmp_path / f"vio_state_block_{i}.py"
+        path.write_text(code, encoding="utf-8")
+        runpy.run_path(str(path), run_name="__main__")

@@ -1203,6 +1203,13 @@ class Filter:
         self._trim(plan.k_end)
         return res
 
+    def _intrinsics(self):
+        """The IMU intrinsics that correct the samples (the variable's estimate, or the constants
+        left by its marginalisation), or ``None``."""
+        if self._intr_name is not None:
+            return self._vars[self._intr_name].intrinsics
+        return self._intr_fixed
+
     def _propagate_vio(self, t: float, i0: int, i1: int, lim):
         """Propagation with a modified ``Φ`` (FEJ/OC) or IMU intrinsics (:mod:`eskf.vio_propagation`):
         ``Φ`` and ``Qd`` over the call, then only the IMU rows and columns of the array change."""
@@ -1212,11 +1219,7 @@ class Filter:
         A = self._cov.array
         bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
         Phi_xi = iota = None
-        intr = None
-        if self._intr_name is not None:
-            intr = self._vars[self._intr_name].intrinsics
-        elif self._intr_fixed is not None:
-            intr = self._intr_fixed
+        intr = self._intrinsics()
         if intr is None:
             res = self.propagator.propagate(state0, A[:IMU_DIM, :IMU_DIM].copy(), bt, bw, ba, t_end=t,
                                             extrapolation_limit=lim, check_P=False)
@@ -1270,6 +1273,13 @@ class Filter:
             return self._state
         plan = self._plan(t, strict=False)
         i0, i1 = self._b0 + plan.i0, self._b0 + plan.i1
+        intr = self._intrinsics()
+        if intr is not None:  # samples corrected by the IMU intrinsics (numpy loop)
+            from .vio_propagation import propagate_with_intrinsics
+
+            return propagate_with_intrinsics(
+                self.propagator, self._state, intr, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t,
+                self._extrapolation_limit(plan), augmented=False)[0]
         return self.propagator.predict_pose(
             self._state, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t,
             extrapolation_limit=self._extrapolation_limit(plan),
@@ -1347,12 +1357,7 @@ class Filter:
             u_t = u[k]
         else:
             u_t = interpolate_samples(t, u, np.array([state.t]), model)[0]
-        intr = None
-        if self._intr_name is not None:
-            intr = self._vars[self._intr_name].intrinsics
-        elif self._intr_fixed is not None:
-            intr = self._intr_fixed
-        w_I, v_G = clone_rates(self.propagator.frame, state, u_t[:3], u_t[3:], intr)
+        w_I, v_G = clone_rates(self.propagator.frame, state, u_t[:3], u_t[3:], self._intrinsics())
         return np.concatenate([w_I, v_G])
 
     def trim_window(self) -> tuple[ClonePose, ...]:
