@@ -15,10 +15,11 @@ end in :func:`apply_imu_transition`:
   :func:`propagate_with_intrinsics` integrates the nominal state with the corrected samples
   (``ω_I``, ``â_I`` of :meth:`eskf.imu_intrinsics.ImuIntrinsics.correct``) and accumulates the
   augmented ``Φ`` (39, 39) and ``Qd`` over the call, F averaged over each interval's ends as the
-  propagator does and discretised with its ``discretization`` / ``phi``. This is a numpy loop per
-  IMU interval (a 39-state Van Loan ``expm`` per interval: of the order of 0.2–0.5 ms per IMU
-  sample on the development machine, i.e. ~20–50 ms per 100 samples, against ~1 µs per sample
-  for the compiled default path).
+  propagator does: ``Φ_xx`` and ``Qd`` by the propagator's ``discretization`` / ``phi`` of the
+  15-state block (the intrinsics are not driven by noise and do not change ``Qd``), ``Φ_xι =
+  ∫₀^dt e^{F s} ds F_ι`` by its series. This is a numpy loop per IMU interval (measured with
+  ``scripts/bench_vio_state.py``: see the numbers there and in docs/vio-state.md), against ~1 µs
+  per sample for the compiled default path.
 
 ``apply_imu_transition`` writes only the IMU rows and columns: with ``S = [IMU, ι]`` (ι the
 intrinsics rows, whose rows of ``Φ`` are ``[0, I]`` and of ``Qd`` zero)::
@@ -40,6 +41,32 @@ from .integrators import integrate_step
 from .state import IMU_DIM, NominalState
 
 __all__ = ["apply_imu_transition", "propagate_with_intrinsics"]
+
+
+class _HeldIntrinsics:
+    """An :class:`~eskf.imu_intrinsics.ImuIntrinsics` with its rotations and products formed once
+    (they are constant over a call; the value type recomputes ``C(q_R)`` on every access)."""
+
+    __slots__ = ("model", "Dw", "Da", "q_R", "Tg", "R_IA", "R_IW", "_Ma", "_Mw")
+
+    def __init__(self, intr):
+        self.model, self.Dw, self.Da, self.q_R, self.Tg = intr.model, intr.Dw, intr.Da, intr.q_R, intr.Tg
+        self.R_IA, self.R_IW = intr.R_IA, intr.R_IW
+        self._Ma = self.R_IA @ self.Da
+        self._Mw = self.R_IW @ self.Dw
+
+    def correct(self, omega_m, accel_m, bg, ba):
+        a_I = self._Ma @ (accel_m - ba)
+        return self._Mw @ (omega_m - self.Tg @ a_I - bg), a_I
+
+
+def _integral_expm(F: np.ndarray, dt: float, terms: int = 8) -> np.ndarray:
+    """``∫₀^dt e^{F s} ds = Σ_{k≥1} F^{k−1} dt^k / k!`` (Horner), for ``‖F dt‖ ≪ 1``."""
+    n = F.shape[0]
+    S = np.eye(n) * (dt / terms)
+    for k in range(terms - 1, 0, -1):
+        S = (np.eye(n) + F @ S) * (dt / k)
+    return S
 
 
 def apply_imu_transition(A: np.ndarray, Phi_xx, Qd_xx, Phi_xi=None, iota=None) -> None:
@@ -100,42 +127,42 @@ def propagate_with_intrinsics(propagator, state: NominalState, intr, t, omega_m,
         state.t, t_end, t, omega_m, accel_m, extrapolation_limit)
     frame = propagator.frame
     Qc = propagator.noise.Qc
+    intr = _HeldIntrinsics(intr)
     n = IMU_DIM + (INTRINSICS_DIM if augmented else 0)
     q = np.array(state.q, dtype=float)
     v = np.array(state.v, dtype=float)
     p = np.array(state.p, dtype=float)
     bg, ba = np.asarray(state.bg), np.asarray(state.ba)
     Phi_acc = np.eye(n)
-    Q_acc = np.zeros((n, n))
+    Q_x = np.zeros((IMU_DIM, IMU_DIM))
 
     def corrected(u):  # raw (6,) -> [ω_I + b_g, â_I + b_a]: integrate_step subtracts the biases
         w_I, a_I = intr.correct(u[:3], u[3:], bg, ba)
         return w_I + bg, a_I + ba
 
     def jac(q, v, p, u):
-        F, Fi, G = intrinsics_jacobians(frame, SimpleNamespace(q=q, v=v, p=p, bg=bg, ba=ba), u[:3], u[3:], intr)
-        Fa = np.zeros((n, n))
-        Fa[:IMU_DIM, :IMU_DIM] = F
-        if augmented:
-            Fa[:IMU_DIM, IMU_DIM:] = Fi
-        Ga = np.zeros((n, G.shape[1]))
-        Ga[:IMU_DIM] = G
-        return Fa, Ga
+        return intrinsics_jacobians(frame, SimpleNamespace(q=q, v=v, p=p, bg=bg, ba=ba), u[:3], u[3:], intr)
 
-    F0 = G0 = None
+    F0 = Fi0 = G0 = None
     for k in range(tau.shape[0] - 1):
         dt = tau[k + 1] - tau[k]
         if F0 is None or propagator.sample_model == "hold":
-            F0, G0 = jac(q, v, p, U0[k])
+            F0, Fi0, G0 = jac(q, v, p, U0[k])
         w0, a0 = corrected(U0[k])
         wm, am = corrected(Um[k])
         w1, a1 = corrected(U1[k])
         q, v, p = integrate_step(frame, q, v, p, bg, ba, w0, a0, wm, am, w1, a1, dt, propagator.integrator)
-        F1, G1 = jac(q, v, p, U1[k])
-        Phi, Qd = discretize(0.5 * (F0 + F1), 0.5 * (G0 + G1), Qc, dt, propagator.discretization, propagator.phi)
+        F1, Fi1, G1 = jac(q, v, p, U1[k])
+        F = 0.5 * (F0 + F1)
+        Phi_x, Qd = discretize(F, 0.5 * (G0 + G1), Qc, dt, propagator.discretization, propagator.phi)
+        Phi = np.eye(n)
+        Phi[:IMU_DIM, :IMU_DIM] = Phi_x
+        if augmented:  # Φ_xι = ∫₀^dt e^{Fs} ds F_ι (series; ‖F dt‖ ≪ 1, 8 terms: round-off)
+            Phi[:IMU_DIM, IMU_DIM:] = _integral_expm(F, dt) @ (0.5 * (Fi0 + Fi1))
         Phi_acc = Phi @ Phi_acc
-        Q_acc = Phi @ Q_acc @ Phi.T + Qd
-        F0, G0 = F1, G1
-    Q_acc = 0.5 * (Q_acc + Q_acc.T)
+        Q_x = Phi_x @ Q_x @ Phi_x.T + Qd  # Q has zero ι rows: Φ Q Φᵀ only needs Φ_xx
+        F0, Fi0, G0 = F1, Fi1, G1
+    Q_acc = np.zeros((n, n))
+    Q_acc[:IMU_DIM, :IMU_DIM] = 0.5 * (Q_x + Q_x.T)
     state1 = NominalState(q=q, bg=state.bg, v=v, ba=state.ba, p=p, t=float(tau[-1]))
     return state1, Phi_acc, Q_acc, (n_used, tau.shape[0] - 1, n_dup, n_gaps, max_dt)
