@@ -422,24 +422,26 @@ def _nominal(prop, state, intr, t_end):
     return propagate_with_intrinsics(prop, state, intr, REC.t, REC.omega_m, REC.accel_m, t_end)[0]
 
 
-def test_intrinsics_transition_against_central_differences():
+@pytest.mark.parametrize("kind, intr", [("identity", ImuIntrinsics("kalibr")), ("random", INTR)],
+                         ids=["identity", "random"])
+def test_intrinsics_transition_against_central_differences(kind, intr):
     prop = Propagator(FRAME, NOISE, backend="reference", sample_model="linear")
-    f = _filter(prop)
-    f.add_variable("imu", ImuIntrinsicsVar(INTR), np.eye(24) * 1e-6)
+    f = _filter(prop, kind)
+    f.add_variable("imu", ImuIntrinsicsVar(intr), np.eye(24) * 1e-6)
     f.add_variable("lm0", Landmark([1, 2, 3]), np.eye(3))
     s0 = f.state
     t1 = 0.06
     P_before = f.P.copy()
     f.propagate_to(t1)
     s1 = f.state
-    iv = ImuIntrinsicsVar(INTR)
+    iv = ImuIntrinsicsVar(intr)
     h = 1e-6
     Phi_x = np.zeros((15, 15))
     for i in range(15):
         e = np.zeros(15)
         e[i] = h
-        Phi_x[:, i] = (_nominal(prop, s0.boxplus(e), INTR, t1).boxminus(s1)
-                       - _nominal(prop, s0.boxplus(-e), INTR, t1).boxminus(s1)) / (2 * h)
+        Phi_x[:, i] = (_nominal(prop, s0.boxplus(e), intr, t1).boxminus(s1)
+                       - _nominal(prop, s0.boxplus(-e), intr, t1).boxminus(s1)) / (2 * h)
     Phi_i = np.zeros((15, 24))
     for i in range(24):
         e = np.zeros(24)
@@ -454,14 +456,17 @@ def test_intrinsics_transition_against_central_differences():
     np.testing.assert_allclose(P[:15, bi], expected[:, bi], atol=1e-11)
     np.testing.assert_allclose(P[:15, bl], expected[:, bl], atol=1e-11)
     np.testing.assert_array_equal(P[15:, 15:], P_before[15:, 15:])
-    # the nominal uses the corrected samples: without intrinsics it ends elsewhere
-    g = _filter(prop)
+    # the nominal uses the corrected samples: without intrinsics it ends elsewhere (identity: the same)
+    g = _filter(prop, kind)
     g.propagate_to(t1)
-    assert np.linalg.norm(g.state.boxminus(s1)) > 1e-4
+    if kind == "random":
+        assert np.linalg.norm(g.state.boxminus(s1)) > 1e-4
+    else:
+        np.testing.assert_allclose(g.state.boxminus(s1), 0.0, atol=1e-9)
     # marginalised intrinsics still correct the samples (as constants)
     f.marginalize_variable("imu")
     f.propagate_to(t1 + 0.02)
-    np.testing.assert_allclose(f.state.boxminus(_nominal(prop, s1, INTR, t1 + 0.02)), 0.0, atol=1e-12)
+    np.testing.assert_allclose(f.state.boxminus(_nominal(prop, s1, intr, t1 + 0.02)), 0.0, atol=1e-12)
 
 
 # ------------------------------------------------------------------ initialisation from a measurement
