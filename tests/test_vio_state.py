@@ -481,7 +481,12 @@ def test_add_landmark_invertible_matches_eskf_landmarks(prop):
     P = f.P.copy()
     sl = f.block("clone-1")
     P_aug, df = lm.initialize_invertible(P, np.arange(sl.start, sl.stop), H_pose, H_f, z - zhat, R)
+    g = _with_variables(prop)
+    H_full = np.zeros((3, P.shape[0]))
+    H_full[:, sl] = H_pose
     assert f.add_variable_from_measurement("lm1", guess, {"clone-1": H_pose}, H_f, z - zhat, R)
+    assert g.add_variable_from_measurement("lm1", guess, H_full, H_f, z - zhat, R)  # full-width H_x
+    np.testing.assert_array_equal(g.P, f.P)
     np.testing.assert_allclose(f.variable("lm1").p_G, guess.p_G + df, atol=1e-14)
     assert f.first_estimate("lm1") is f.variable("lm1")
     # lm1 is appended after the other variables: move its rows there in the reference

@@ -852,7 +852,13 @@ class Filter:
         with single_threaded_blas():
             s = self._cov.add_variable(name, d)  # zero rows: the functions below see an f-free P
             try:
-                cols, Hc = self._touched(meas.H, m, meas.name)
+                if isinstance(meas.H, Mapping):
+                    cols, Hc = self._touched(meas.H, m, meas.name)
+                else:  # full width over the state without the new variable (its rows are zero)
+                    idx = self._cov.index()
+                    idx = idx[(idx < s) | (idx >= s + d)]
+                    cols, Hc = touched_columns(meas.H, m, idx.shape[0], name=meas.name)
+                    cols = idx[cols]
                 A = self._cov.array
                 N = A.shape[0]
                 if method == "invertible":
