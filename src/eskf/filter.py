@@ -1433,8 +1433,10 @@ class Filter:
         ----------
         hook : UpdateHook or Measurement, or a list/tuple of them
             ``hook.measurement(state, clones)`` returns a :class:`~eskf.update.Measurement` whose
-            ``H`` blocks name ``"clone{k}"`` with ``k`` the index in :attr:`clones` (negative from
-            the newest), or ``None``. A list (e.g. one entry per feature track): every entry is
+            ``H`` blocks name IMU blocks, ``"clone{k}"`` with ``k`` the index in :attr:`clones`
+            (negative from the newest), or variables and their sub-blocks (``"td"``,
+            ``"cam0.theta"``; a hook reads their values with :meth:`variable`), or ``None``. The
+            correction is injected into the IMU state, every clone and every variable. A list (e.g. one entry per feature track): every entry is
             linearised at the current estimate and gated on its own against χ²; the accepted ones
             are applied in one stacked update.
         chi2_probability : float or None, optional
