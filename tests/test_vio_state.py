@@ -623,3 +623,25 @@ def test_vio_state_page_example_runs(tmp_path, monkeypatch):
         path = tmp_path / f"vio_state_block_{i}.py"
         path.write_text(code, encoding="utf-8")
         runpy.run_path(str(path), run_name="__main__")
+
+
+def test_online_time_offset_converges_to_the_truth():
+    """End to end, the sign included: camera frames stamped ``t_cam`` are taken at
+    ``t_cam + t_d`` (t_d = 12 ms); a position fix of each new clone from the truth at that time
+    (1 mm) drives ``t̂_d`` from 0 (σ 20 ms) to the truth within its 3σ."""
+    td_true = 0.012
+    traj = FigureEightTrajectory()
+    rec = simulate_imu(traj, FRAME, duration=3.2)
+    prop = Propagator(FRAME, NOISE, backend="reference")
+    f = Filter(prop, rec.truth.state(0), P0 * 1e-4, max_clones=3)
+    f.feed_imu(rec.t, rec.omega_m, rec.accel_m)
+    f.add_variable("td", TimeOffset(0.0), [[0.02**2]])
+    rng = np.random.default_rng(3)
+    for k in range(1, 30):
+        t_cam = 0.1 * k
+        f.propagate_and_clone(t_cam)
+        z = traj.state_at(t_cam + td_true).p + rng.normal(size=3) * 1e-3
+        f.update(Measurement(z - f.clones[-1].p, {"clone-1.p": np.eye(3)}, np.eye(3) * 1e-6, "fix"))
+    err = f.time_offset - td_true
+    sigma = float(f.sigma("td")[0])
+    assert abs(err) < 3 * sigma and abs(err) < 1e-3 and sigma < 1e-3, (err, sigma)
