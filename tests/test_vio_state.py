@@ -645,3 +645,40 @@ def test_online_time_offset_converges_to_the_truth():
     err = f.time_offset - td_true
     sigma = float(f.sigma("td")[0])
     assert abs(err) < 3 * sigma and abs(err) < 1e-3 and sigma < 1e-3, (err, sigma)
+
+
+def test_clone_with_time_offset_when_the_buffer_compacts(prop):
+    """A full slot table with padded variables: the next clone packs the array first (the time
+    offset's row moves) and still gets the brute-force covariance."""
+    def make():
+        f = Filter(prop, _initial("random"), P0, max_clones=None)
+        f.feed_imu(REC.t, REC.omega_m, REC.accel_m)
+        f.add_variable("lm0", Landmark([1, 2, 3]), np.eye(3))
+        f.add_variable("td", TimeOffset(0.003), [[1e-5]])
+        f.add_variable("lm1", Landmark([3, 2, 1]), np.eye(3))
+        for k in range(5):
+            f.propagate_and_clone(0.05 * (k + 1))
+        return f
+
+    a, b = make(), make()
+    cov = b._cov
+    while cov.free:  # fill the remaining slots (as clones would), then free them again
+        cov.allocate()
+    assert cov._unused() >= 6
+    t_imu = 0.3 + 0.003
+    h = 1e-4
+    j = ClonePose.of(a.predict_pose(t_imu + h)).boxminus(ClonePose.of(a.predict_pose(t_imu - h))) / (2 * h)
+    a.propagate_to(t_imu)
+    Pa = a.P.copy()
+    td_row = cov.vars["td"][0]
+    b.propagate_and_clone(0.3)
+    assert cov.vars["td"][0] != td_row  # packed: the time offset moved
+    J = np.zeros((6, 16))
+    J[:3, 0:3] = np.eye(3)
+    J[3:, 12:15] = np.eye(3)
+    J[:, 15] = j
+    expected = cal.augment_covariance(Pa, J, list(range(15)) + [a.block("td").start])
+    n = Pa.shape[0]
+    np.testing.assert_allclose(b.P[:n, :n], expected[:n, :n], rtol=0, atol=1e-15)
+    scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))[n:]
+    assert np.max(np.abs(b.P[n:] - expected[n:]) / scale) < 1e-6

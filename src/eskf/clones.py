@@ -250,14 +250,15 @@ class CovarianceBuffer:
         self.version += 1
         return s
 
-    def add_clone_correlated(self, row: int, j) -> int:
-        """Append a clone ``[δθ_c, p̃_c] = [δθ, p̃] + j x_row`` that also depends on the scalar
-        error at physical ``row`` (the time offset: ``j = [ω̂; v̂]``, :mod:`eskf.calibration`).
+    def add_clone_correlated(self, var: str, j) -> int:
+        """Append a clone ``[δθ_c, p̃_c] = [δθ, p̃] + j x_var`` that also depends on the scalar
+        variable ``var`` (the time offset: ``j = [ω̂; v̂]``, :mod:`eskf.calibration`).
 
         ``J P`` = ``P[pose] + j P[row]``, ``J P Jᵀ = (J P)[:, pose] + (J P)[:, row] jᵀ``; returns
         the clone's start.
         """
-        s = self.allocate()
+        s = self.allocate()  # may compact: the variable's row is looked up afterwards
+        row = self.vars[var][0]
         A = self.array
         j = np.asarray(j, dtype=float).reshape(CLONE_DIM)
         rows = A.take(_POSE_ROWS, axis=0) + np.outer(j, A[row])  # J P (6, N); slot columns zero

@@ -1323,7 +1323,7 @@ class Filter:
         if self._td_name is None:
             self._cov.add_clone()
         else:
-            self._cov.add_clone_correlated(self._cov.vars[self._td_name][0], self._time_offset_jacobian(state))
+            self._cov.add_clone_correlated(self._td_name, self._time_offset_jacobian(state))
         K = len(times)
         if K == self._cq.shape[0]:
             self._cq = np.concatenate([self._cq, np.zeros_like(self._cq)])
