@@ -682,3 +682,72 @@ def test_clone_with_time_offset_when_the_buffer_compacts(prop):
     np.testing.assert_allclose(b.P[:n, :n], expected[:n, :n], rtol=0, atol=1e-15)
     scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))[n:]
     assert np.max(np.abs(b.P[n:] - expected[n:]) / scale) < 1e-6
+
+
+# ------------------------------------------------------------------ extrinsics in a camera hook
+def _point_in_camera(q_IG, p_G, ext, p_f):
+    """``z = C_CI (C_IG (p_f − p_G) − ᴵp_C)`` and its Jacobians w.r.t. the pose ``[δθ, p̃]``,
+    the extrinsics ``[δθ_CI, δp]`` and the landmark (the JPL left errors of conventions.md §5)."""
+    C_IG, C_CI = o.rotmat(q_IG), ext.C_CI
+    x_I = C_IG @ (p_f - p_G)
+    z = C_CI @ (x_I - ext.p_I_C)
+    H_pose = C_CI @ np.c_[o.skew(x_I), -C_IG]
+    H_ext = np.c_[o.skew(z), -C_CI]
+    return z, H_pose, H_ext, C_CI @ C_IG
+
+
+@pytest.mark.parametrize("kind", ["identity", "near_identity", "random"])
+def test_camera_point_jacobians_through_the_error_definition(kind):
+    rng = np.random.default_rng({"identity": 0, "near_identity": 1, "random": 2}[kind])
+    if kind == "identity":
+        x, ext = NominalState.identity(), Extrinsics([0, 0, 0, 1], [0, 0, 0])
+    elif kind == "near_identity":
+        x = NominalState(q=o.qexp(np.array([1e-7, 2e-7, -1e-7])), p=[1e-6, 0, 0])
+        ext = Extrinsics(o.qexp(np.array([-1e-7, 1e-7, 3e-7])), [1e-6, 0, 0])
+    else:
+        x = NominalState(q=rng.normal(size=4), p=rng.normal(size=3) * 3)
+        ext = Extrinsics(rng.normal(size=4), rng.normal(size=3) * 0.1)
+    p_f = x.p + rng.normal(size=3) * 4
+    z, H_pose, H_ext, H_f = _point_in_camera(x.q, x.p, ext, p_f)
+    h = 1e-6
+    for i in range(6):
+        e = np.zeros(15)
+        e[[0, 1, 2, 12, 13, 14][i]] = h
+        d = (_point_in_camera(x.boxplus(e).q, x.boxplus(e).p, ext, p_f)[0]
+             - _point_in_camera(x.boxplus(-e).q, x.boxplus(-e).p, ext, p_f)[0]) / (2 * h)
+        np.testing.assert_allclose(H_pose[:, i], d, atol=1e-7)
+        e6 = np.zeros(6)
+        e6[i] = h
+        d = (_point_in_camera(x.q, x.p, ext.boxplus(e6), p_f)[0] - _point_in_camera(x.q, x.p, ext.boxplus(-e6), p_f)[0]) / (2 * h)
+        np.testing.assert_allclose(H_ext[:, i], d, atol=1e-7)
+
+
+def test_online_extrinsics_converge_with_known_landmarks():
+    """1° / 2 cm initial extrinsic error, 3-D points of known landmarks seen from each clone (5 mm):
+    below 0.2° / 3 mm after 3 s, inside 3σ (the hook uses ``"cam0.theta"`` / ``"cam0.p"``)."""
+    rng = np.random.default_rng(11)
+    traj = FigureEightTrajectory()
+    rec = simulate_imu(traj, FRAME, duration=3.2)
+    prop = Propagator(FRAME, NOISE, backend="reference")
+    true_ext = Extrinsics(o.qexp(np.array([0.5, -1.2, 0.3])), [0.08, -0.03, 0.02])
+    ext0 = true_ext.boxplus(np.r_[np.deg2rad(1.0) * np.array([0.6, -0.8, 0.0]), 0.02 * np.array([0.0, 0.6, 0.8])])
+    f = Filter(prop, rec.truth.state(0), P0 * 1e-2, max_clones=3)
+    f.feed_imu(rec.t, rec.omega_m, rec.accel_m)
+    f.add_variable("cam0", ext0, np.diag([np.deg2rad(2.0) ** 2] * 3 + [0.05**2] * 3))
+    lms = rng.normal(size=(5, 3)) * 4
+    for k in range(1, 31):
+        t = 0.1 * k
+        f.propagate_and_clone(t)
+        truth = traj.state_at(t)
+        c, ext = f.clones[-1], f.variable("cam0")
+        meas = []
+        for pf in lms:
+            z = _point_in_camera(truth.q, truth.p, true_ext, pf)[0] + rng.normal(size=3) * 5e-3
+            zhat, H_pose, H_ext, _ = _point_in_camera(c.q, c.p, ext, pf)
+            H = {"clone-1.theta": H_pose[:, :3], "clone-1.p": H_pose[:, 3:], "cam0": H_ext}
+            meas.append(Measurement(z - zhat, H, np.eye(3) * 25e-6, "point"))
+        f.update(meas)
+    err = f.variable("cam0").boxminus(true_ext)
+    sig = f.sigma("cam0")
+    assert np.rad2deg(np.linalg.norm(err[:3])) < 0.2 and np.linalg.norm(err[3:]) < 3e-3, err
+    assert np.all(np.abs(err) < 3 * sig), (err, sig)
