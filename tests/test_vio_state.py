@@ -751,3 +751,36 @@ def test_online_extrinsics_converge_with_known_landmarks():
     sig = f.sigma("cam0")
     assert np.rad2deg(np.linalg.norm(err[:3])) < 0.2 and np.linalg.norm(err[3:]) < 3e-3, err
     assert np.all(np.abs(err) < 3 * sig), (err, sig)
+
+
+# ------------------------------------------------------------------ camera projection (intrinsics)
+@pytest.mark.parametrize("model", ["radtan", "equidistant"])
+@pytest.mark.parametrize("where", ["centre", "near_centre", "off_axis"])
+def test_projection_jacobians_central_differences(model, where):
+    from eskf.camera import project
+
+    d = [-0.28, 0.07, 2e-4, -1e-4] if model == "radtan" else [-0.01, 0.02, -0.005, 0.001]
+    intr = CameraIntrinsics(458.6, 457.3, 367.2, 248.4, d, model=model)
+    p = {"centre": [0.0, 0.0, 2.0], "near_centre": [1e-9, -2e-9, 1.5], "off_axis": [0.8, -0.5, 1.7]}[where]
+    uv, J_p, J_i = project(intr, p)
+    h = 1e-6
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = h
+        np.testing.assert_allclose(J_p[:, i], (project(intr, p + e)[0] - project(intr, p - e)[0]) / (2 * h),
+                                   rtol=1e-6, atol=1e-4)
+    for i in range(8):
+        e = np.zeros(8)
+        e[i] = h
+        np.testing.assert_allclose(J_i[:, i], (project(intr.boxplus(e), p)[0] - project(intr.boxplus(-e), p)[0]) / (2 * h),
+                                   rtol=1e-6, atol=1e-5)
+    if where == "centre":
+        np.testing.assert_allclose(uv, [367.2, 248.4], atol=1e-12)
+    # zero coefficients: the pinhole (radtan) or θ = atan(r) along the ray (equidistant)
+    plain = CameraIntrinsics(458.6, 457.3, 367.2, 248.4, model=model)
+    x, y = p[0] / p[2], p[1] / p[2]
+    r = np.hypot(x, y)
+    s = 1.0 if model == "radtan" or r == 0.0 else np.arctan(r) / r
+    np.testing.assert_allclose(project(plain, p)[0], [458.6 * s * x + 367.2, 457.3 * s * y + 248.4], rtol=1e-12)
+    with pytest.raises(ArgumentError, match="Z > 0"):
+        project(intr, [0.0, 0.0, -1.0])
