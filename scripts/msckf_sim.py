@@ -401,49 +401,145 @@ def _require(cfg: MsckfConfig):
 
 
 class _Estimator:
-    """What the MSCKF reads from the filter: clone poses (current and for the Jacobians) and extrinsics."""
+    """What the MSCKF reads from the filter: clone poses (current, and where the Jacobians are
+    evaluated), the extrinsics (fixed, or the ``"cam0"`` variable), the SLAM landmarks.
 
-    def __init__(self, filt: Filter, cfg: MsckfConfig, q_CI, p_I_C):
+    Linearisation points: ``--fej off`` evaluates every Jacobian at the current estimates;
+    ``--fej on`` evaluates the clone (and SLAM landmark) Jacobians at their first estimates (the
+    value when cloned / initialised, OpenVINS' FEJ), the residual at the current estimates;
+    ``--fej oc`` keeps the current estimates and projects each observation's pose Jacobian so that
+    the yaw and translation directions of the clone's first ("null") estimate are unobservable
+    (:func:`eskf.consistency.oc_measurement_jacobian`, msckf_vio). The extrinsics Jacobian always
+    uses the current extrinsics (they are observable; a first estimate 1° off would slow their
+    convergence).
+    """
+
+    def __init__(self, filt: Filter, cfg: MsckfConfig, q_CI, p_I_C, ext_name=None, td_name=None):
         self.filt = filt
         self.cfg = cfg
         self.q_CI = np.asarray(q_CI, dtype=float)  # fixed extrinsics (not calibrating)
         self.p_I_C = np.asarray(p_I_C, dtype=float)
+        self.ext_name = ext_name
+        self.td_name = td_name
+        self.g_G = np.asarray(filt.propagator.frame.gravity_at(np.zeros(3)), dtype=float).reshape(3)
 
     def extrinsics(self):
-        return self.q_CI, self.p_I_C
+        if self.ext_name is None:
+            return self.q_CI, self.p_I_C
+        v = self.filt.variable(self.ext_name)
+        return v.q_CI, v.p_I_C
+
+    def time_offset(self) -> float:
+        if self.td_name is None:
+            return self.filt.time_offset
+        return float(self.filt.variable(self.td_name).t_d)
+
+    def first_clones(self):
+        """First estimates of the clones (their value when cloned), window order."""
+        filt = self.filt
+        for attr in ("clones_fej", "first_estimate_clones", "clone_first_estimates"):
+            fe = getattr(filt, attr, None)
+            if fe is not None:
+                return tuple(fe() if callable(fe) else fe)
+        return tuple(filt.first_estimate(f"clone{k}") for k in range(filt.n_clones))
 
     def jacobian_clones(self):
-        """Clone poses at which the measurement Jacobians are evaluated (the current ones here)."""
-        return self.filt.clones
+        """Clone poses at which the pose Jacobians are evaluated."""
+        return self.first_clones() if self.cfg.fej == "on" else self.filt.clones
+
+    def null_clones(self):
+        """The clones' null estimates for OC (None unless ``--fej oc``)."""
+        return self.first_clones() if self.cfg.fej == "oc" else None
+
+    def landmark_lin(self, name: str):
+        """Position of a SLAM landmark for its Jacobians (first estimate with FEJ or OC)."""
+        v = self.filt.variable(name)
+        return v.first_estimate.p_G if self.cfg.fej != "off" else v.p_G
 
     def ext_blocks(self, H_ext):
-        return {}
+        return {} if self.ext_name is None else {self.ext_name: H_ext}
+
+    def oc(self, H_pose, null_clone, p_f):
+        """OC-projected ``(H_pose, H_f)`` of one observation (2, 6), (2, 3)."""
+        from eskf.consistency import oc_measurement_jacobian
+
+        return oc_measurement_jacobian(H_pose, null_clone.q, null_clone.p, p_f, self.g_G)
 
 
-def make_filter(cfg: MsckfConfig, prop, x0, P0, rng):
-    """The filter and the estimator view; with ``--calibrate`` the extrinsics and ``t_d`` start off."""
+def make_filter(cfg: MsckfConfig, prop, x0, P0, seed: int):
+    """The filter and the estimator view; with ``--calibrate`` the extrinsics and ``t_d`` start off by
+    ``time_offset_error`` and a rotation of ``extrinsic_error_deg`` about a random axis plus a
+    translation of ``extrinsic_error_m`` in a random direction (drawn from their own seeded stream,
+    so that the rest of a run is the same with and without calibration), with prior σ equal to
+    those errors per axis."""
     kw = {}
     if cfg.fej != "off":
         kw["linearization"] = {"on": "fej", "oc": "oc"}[cfg.fej]
-    t_d0 = cfg.time_offset
+    t_d0 = cfg.time_offset + (cfg.time_offset_error if cfg.calibrate else 0.0)
     filt = Filter(
         prop, x0, P0, max_clones=cfg.max_clones, window_policy="manual", time_offset=t_d0,
         chi2_probability=None, **kw,
     )
-    return filt, _Estimator(filt, cfg, Q_CI_TRUE, P_I_C_TRUE)
+    if not cfg.calibrate:
+        return filt, _Estimator(filt, cfg, Q_CI_TRUE, P_I_C_TRUE)
+    from eskf.variables import Extrinsics, TimeOffset
+
+    crng = np.random.default_rng([seed, 1])
+    axis = crng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    direction = crng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    q0 = quat_multiply(quat_exp(np.radians(cfg.extrinsic_error_deg) * axis), Q_CI_TRUE)
+    p0 = P_I_C_TRUE + cfg.extrinsic_error_m * direction
+    filt.add_variable("t_d", TimeOffset(t_d0), np.array([[cfg.time_offset_error**2]]))
+    s_ext = np.array([np.radians(cfg.extrinsic_error_deg)] * 3 + [cfg.extrinsic_error_m] * 3)
+    filt.add_variable("cam0", Extrinsics(q0, p0), np.diag(s_ext**2))
+    return filt, _Estimator(filt, cfg, q0, p0, ext_name="cam0", td_name="t_d")
 
 
 # ----------------------------------------------------------------------------- per-feature linearisation
+def feature_jacobians(camera: PinholeCamera, est: _Estimator, ks, clones, clones_lin, null_clones, uv, p_f,
+                      p_f_lin=None):
+    """Stacked residual (2m,), ``H_x`` by block name and ``H_f`` (2m, 3) of one landmark's observations.
+
+    ``ks`` are the clone indices of the observations ``uv`` (m, 2); the residual uses the current
+    clones and ``p_f``, the Jacobians ``clones_lin`` and ``p_f_lin`` (default ``p_f``), projected
+    for OC when ``null_clones`` is given.
+    """
+    q_CI, p_I_C = est.extrinsics()
+    m = len(ks)
+    q = np.array([clones[k].q for k in ks])
+    p = np.array([clones[k].p for k in ks])
+    uv_hat, H_pose, H_f, H_ext, _ = observation(camera, q, p, q_CI, p_I_C, p_f)
+    p_f_lin = p_f if p_f_lin is None else p_f_lin
+    if clones_lin is not clones or p_f_lin is not p_f:  # Jacobians at other linearisation points (FEJ)
+        q = np.array([clones_lin[k].q for k in ks])
+        p = np.array([clones_lin[k].p for k in ks])
+        _, H_pose, H_f, H_ext, _ = observation(camera, q, p, q_CI, p_I_C, p_f_lin)
+    if null_clones is not None:
+        for j, k in enumerate(ks):
+            H_pose[j], H_f[j] = est.oc(H_pose[j], null_clones[k], p_f_lin)
+    r = (np.asarray(uv) - uv_hat).reshape(-1)
+    H_x: dict[str, np.ndarray] = {}
+    for j, k in enumerate(ks):
+        blk = H_x.get(f"clone{k}")
+        if blk is None:
+            blk = H_x[f"clone{k}"] = np.zeros((2 * m, 6))
+        blk[2 * j:2 * j + 2] = H_pose[j]
+    H_x.update(est.ext_blocks(H_ext.reshape(2 * m, 6)))
+    return r, H_x, H_f.reshape(2 * m, 3)
+
+
 def linearize_feature(camera: PinholeCamera, est: _Estimator, index: dict, clones, clones_lin, track: Track,
-                      sigma_px: float):
-    """The null-space-projected measurement of one track, or None when it cannot be triangulated.
+                      sigma_px: float, null_clones=None):
+    """Triangulate one track and linearise it: ``(p_f, r, H_x, H_f)``, or None when it cannot be
+    triangulated.
 
     ``index`` maps a camera stamp to its clone index; ``clones`` are the current clone poses
     (triangulation, residual), ``clones_lin`` those the Jacobians are evaluated at.
     """
     q_CI, p_I_C = est.extrinsics()
     ks = [index[t] for t in track.t_cam]
-    m = len(ks)
     C_IG = quat_to_rot(np.array([clones[k].q for k in ks]))
     C_CG = np.einsum("ij,mjk->mik", quat_to_rot(q_CI), C_IG)
     p_GC = np.array([clones[k].p for k in ks]) + np.einsum("mji,j->mi", C_IG, p_I_C)
@@ -451,24 +547,14 @@ def linearize_feature(camera: PinholeCamera, est: _Estimator, index: dict, clone
     p_f = triangulate(C_CG, p_GC, camera.normalized(uv))
     if p_f is None:
         return None
-    q = np.array([clones[k].q for k in ks])
-    p = np.array([clones[k].p for k in ks])
-    uv_hat, H_pose, H_f, H_ext, _ = observation(camera, q, p, q_CI, p_I_C, p_f)
-    if clones_lin is not clones:  # Jacobians at other linearisation points (first estimates)
-        q = np.array([clones_lin[k].q for k in ks])
-        p = np.array([clones_lin[k].p for k in ks])
-        _, H_pose, H_f, H_ext, _ = observation(camera, q, p, q_CI, p_I_C, p_f)
-    r = (uv - uv_hat).reshape(-1)
-    H_x: dict[str, np.ndarray] = {}
-    for j, k in enumerate(ks):
-        blk = np.zeros((2 * m, 6))
-        blk[2 * j:2 * j + 2] = H_pose[j]
-        H_x[f"clone{k}"] = blk
-    H_f = H_f.reshape(2 * m, 3)
-    H_ext = H_ext.reshape(2 * m, 6)
-    H_x.update(est.ext_blocks(H_ext))
+    return (p_f, *feature_jacobians(camera, est, ks, clones, clones_lin, null_clones, uv, p_f))
+
+
+def msckf_measurement(lin, sigma_px: float, name: str):
+    """The null-space-projected measurement of a linearised track (None if ``H_f`` is rank deficient)."""
+    _, r, H_x, H_f = lin
     try:
-        return feature_measurement(r, H_x, H_f, sigma_px, name=f"feature{track.id}")
+        return feature_measurement(r, H_x, H_f, sigma_px, name=name)
     except MeasurementError:
         return None
 
@@ -524,7 +610,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     truth0 = rec.truth.state(0)
     x0 = truth0.boxplus(-rng.normal(0.0, SIGMA0))
     prop = Propagator(frame, NOISE, integrator="rk4", discretization="van_loan", phi="expm", backend=cfg.backend)
-    filt, est = make_filter(cfg, prop, x0, np.diag(SIGMA0**2), rng)
+    filt, est = make_filter(cfg, prop, x0, np.diag(SIGMA0**2), seed)
 
     # Frames: true capture times on the IMU clock, their camera stamps, the true camera poses.
     t_last = rec.t[-1] - 4.0 / cfg.imu_rate - 0.05
@@ -594,9 +680,11 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         index = {t: k for k, t in enumerate(filt.window_camera)}
         clones = filt.clones
         clones_lin = est.jacobian_clones()
+        null_clones = est.null_clones()
         meas = []
         for tr in use:
-            mz = linearize_feature(camera, est, index, clones, clones_lin, tr, cfg.sigma_px)
+            lin = linearize_feature(camera, est, index, clones, clones_lin, tr, cfg.sigma_px, null_clones)
+            mz = None if lin is None else msckf_measurement(lin, cfg.sigma_px, f"feature{tr.id}")
             if mz is None:
                 feats["triangulation_failed"] += 1
             else:
@@ -670,9 +758,11 @@ def _nees_summary(arr: np.ndarray, dof: int, t: np.ndarray) -> dict:
     lo, hi = average_nees_band(dof, R, 0.99)
     per_t = arr.mean(axis=0)
     late = t >= t[-1] - 10.0
+    bins = np.minimum((t // 10.0).astype(int), max(int(t[-1] // 10.0) - 1, 0))  # last bin takes the tail
     return {
         "average": float(arr.mean()),
         "band": [lo, hi],
+        "by_10s": [float(arr[:, bins == b].mean()) for b in np.unique(bins)],
         "fraction_inside": float(np.mean((per_t >= lo) & (per_t <= hi))),
         "last_10s": float(arr[:, late].mean()),
     }
@@ -704,10 +794,12 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
         "pose_anees_band": pose["band"],
         "pose_anees_fraction_inside": pose["fraction_inside"],
         "pose_anees_last_10s": pose["last_10s"],
+        "pose_anees_by_10s": pose["by_10s"],
         "imu_anees": imu["average"],
         "imu_anees_band": imu["band"],
         "imu_anees_fraction_inside": imu["fraction_inside"],
         "imu_anees_last_10s": imu["last_10s"],
+        "imu_anees_by_10s": imu["by_10s"],
     }
     fsum: dict = {}
     for r in runs:
