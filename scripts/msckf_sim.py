@@ -314,6 +314,7 @@ class Track:
     landmark: int
     t_cam: list = field(default_factory=list)  # camera stamps of the frames that saw it
     uv: list = field(default_factory=list)  # noisy pixels (2,)
+    slam: str | None = None  # name of its landmark variable once it is a SLAM landmark
 
 
 @dataclass
@@ -559,6 +560,38 @@ def msckf_measurement(lin, sigma_px: float, name: str):
         return None
 
 
+def _init_slam(filt: Filter, camera, est: _Estimator, index, track: Track, cfg: MsckfConfig, name: str) -> bool:
+    """Try to add ``track``'s landmark as a state variable from all its observations (OpenVINS'
+    delayed initialisation: the rows orthogonal to ``H_f`` update the state after a χ² check)."""
+    from eskf.variables import Landmark
+
+    clones = filt.clones
+    lin = linearize_feature(camera, est, index, clones, est.jacobian_clones(), track, cfg.sigma_px, est.null_clones())
+    if lin is None:
+        return False
+    p_f, r, H_x, H_f = lin
+    R = np.eye(r.shape[0]) * cfg.sigma_px**2
+    ok = filt.add_variable_from_measurement(name, Landmark(p_f), H_x, H_f, r, R, method="delayed",
+                                            chi2_probability=cfg.chi2_probability)
+    if ok:
+        track.slam = name
+        track.t_cam, track.uv = [], []
+    return bool(ok)
+
+
+def _slam_measurement(camera, est: _Estimator, index, clones, clones_lin, null_clones, track: Track,
+                      cfg: MsckfConfig) -> Measurement:
+    """The 2-row measurement of a SLAM landmark seen in the newest frame (``H`` on the clone, the
+    landmark variable and, when calibrating, the extrinsics)."""
+    name = track.slam
+    ks = [index[track.t_cam[-1]]]
+    p_f = est.filt.variable(name).p_G
+    r, H_x, H_f = feature_jacobians(camera, est, ks, clones, clones_lin, null_clones, track.uv[-1:], p_f,
+                                    est.landmark_lin(name))
+    H_x[name] = H_f
+    return Measurement(r, H_x, np.eye(2) * cfg.sigma_px**2, name=name)
+
+
 def stack_measurements(measurements) -> Measurement:
     """One measurement from several (rows concatenated, ``R`` block diagonal, ``H`` blocks by name)."""
     names: dict[str, int] = {}
@@ -624,11 +657,12 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     parts = ("propagation", "linearization", "update", "marginalization", "rest")
     cost = {k: [] for k in parts}
     feats = {"observations": 0, "tracks": 0, "processed": 0, "triangulation_failed": 0, "gated": 0, "accepted": 0,
-             "nis": 0.0, "dof": 0}
+             "nis": 0.0, "dof": 0, "slam_initialized": 0, "slam_updates": 0}
     out_t, pos_err, att_err, nees_imu, nees_pose = [], [], [], [], []
     calib: dict[str, list] = {}
     tracks: list[Track] = []
     next_id = 0
+    n_slam = 0
     i, n = 0, rec.t.shape[0]
     for f in range(t_frames.shape[0]):
         t_cam = float(t_cams[f])
@@ -649,8 +683,12 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         alive: list[Track] = []
         for tr in tracks:
             if vis[tr.landmark] and rng.random() >= cfg.p_drop:
-                tr.t_cam.append(t_cam)
-                tr.uv.append(uv_all[tr.landmark] + rng.normal(0.0, cfg.sigma_px, 2))
+                z = uv_all[tr.landmark] + rng.normal(0.0, cfg.sigma_px, 2)
+                if tr.slam is not None:  # a SLAM landmark needs only the newest observation
+                    tr.t_cam, tr.uv = [t_cam], [z]
+                else:
+                    tr.t_cam.append(t_cam)
+                    tr.uv.append(z)
                 alive.append(tr)
             else:
                 finished.append(tr)
@@ -665,23 +703,38 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         feats["observations"] += len(alive)
         c2 = time.perf_counter()
 
-        # Features to process: lost tracks, and (window full) every track seen from the oldest clone.
-        use = [tr for tr in finished if len(tr.t_cam) >= cfg.min_track]
+        # SLAM landmarks whose track ended leave the state.
+        for tr in finished:
+            if tr.slam is not None:
+                filt.marginalize_variable(tr.slam)
+                n_slam -= 1
+        # Features to process: lost tracks, and (window full) every track seen from the oldest clone
+        # (with all its observations; the track then ends). With --slam, a track that spans the
+        # whole window becomes a landmark variable instead (delayed initialisation, χ²-checked).
+        index = {t: k for k, t in enumerate(filt.window_camera)}
+        use = [tr for tr in finished if tr.slam is None and len(tr.t_cam) >= cfg.min_track]
         if filt.n_clones > cfg.max_clones:
             t_old = filt.window_camera[0]
             for tr in tracks:
-                if tr.t_cam and tr.t_cam[0] == t_old:
+                if tr.slam is None and tr.t_cam and tr.t_cam[0] == t_old:
+                    if n_slam < cfg.slam and len(tr.t_cam) > cfg.max_clones and _init_slam(
+                            filt, camera, est, index, tr, cfg, f"lm{tr.id}"):
+                        n_slam += 1
+                        feats["slam_initialized"] += 1
+                        continue
                     if len(tr.t_cam) >= cfg.min_track:
                         use.append(Track(tr.id, tr.landmark, tr.t_cam, tr.uv))
-                    tr.id, tr.t_cam, tr.uv = next_id, [], []
-                    next_id += 1
-        tracks = [tr for tr in tracks if tr.t_cam]
+                    tr.t_cam, tr.uv = [], []
+        tracks = [tr for tr in tracks if tr.t_cam or tr.slam is not None]
         feats["tracks"] += len(use)
-        index = {t: k for k, t in enumerate(filt.window_camera)}
         clones = filt.clones
         clones_lin = est.jacobian_clones()
         null_clones = est.null_clones()
         meas = []
+        for tr in tracks:  # SLAM landmarks seen in this frame: 2 rows each, no null space
+            if tr.slam is not None and tr.t_cam and tr.t_cam[-1] == t_cam:
+                meas.append(_slam_measurement(camera, est, index, clones, clones_lin, null_clones, tr, cfg))
+                feats["slam_updates"] += 1
         for tr in use:
             lin = linearize_feature(camera, est, index, clones, clones_lin, tr, cfg.sigma_px, null_clones)
             mz = None if lin is None else msckf_measurement(lin, cfg.sigma_px, f"feature{tr.id}")
@@ -735,6 +788,11 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         nees_imu.append(float(e @ np.linalg.solve(P_imu, e)))
         idx = np.r_[0:3, 12:15]
         nees_pose.append(float(e[idx] @ np.linalg.solve(P_imu[np.ix_(idx, idx)], e[idx])))
+        if cfg.calibrate:  # estimate − truth for t_d; truth ⊟ estimate for the extrinsics; σ beside
+            calib.setdefault("t_d", []).append([est.time_offset() - cfg.time_offset, float(filt.sigma("t_d")[0])])
+            q_e, p_e = est.extrinsics()
+            calib.setdefault("extrinsics", []).append(
+                np.concatenate([extrinsic_error(Q_CI_TRUE, P_I_C_TRUE, q_e, p_e), filt.sigma("cam0")]))
         c6 = time.perf_counter()
         for k, dt in zip(parts, (c1 - c0, c3 - c2, c4 - c3, c5 - c4, (c2 - c1) + (c6 - c5)), strict=True):
             cost[k].append(1e6 * dt)
@@ -786,6 +844,8 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
         "features": cfg.n_features,
         "max_clones": cfg.max_clones,
         "cam_rate": cfg.cam_rate,
+        "landmarks": cfg.n_landmarks,
+        "pixel_noise": cfg.sigma_px,
         "frames_per_run": F,
         "pos_rmse": float(np.sqrt(np.mean([np.mean(np.sum(r.pos_err**2, axis=1)) for r in runs]))),
         "att_rmse_deg": float(np.degrees(np.sqrt(np.mean([np.mean(np.sum(r.att_err**2, axis=1)) for r in runs])))),
@@ -824,8 +884,41 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
     return out
 
 
-def _calib_summary(runs: list[RunResult]) -> dict:  # filled in with the calibration support
-    return {}
+def _converged_at(t, err, tol) -> float:
+    """First time after which ``|err| < tol`` for the rest of the run (inf if never)."""
+    bad = np.flatnonzero(np.abs(err) >= tol)
+    if bad.size == 0:
+        return float(t[0])
+    return float(t[bad[-1] + 1]) if bad[-1] + 1 < t.shape[0] else math.inf
+
+
+def _calib_summary(runs: list[RunResult]) -> dict:
+    """Final calibration errors (RMS over runs) with their σ, the 3σ check and convergence times."""
+    td = np.stack([r.calib["t_d"][-1] for r in runs])  # (R, 2): error, σ
+    ex = np.stack([r.calib["extrinsics"][-1] for r in runs])  # (R, 12): δθ, δp, σθ, σp
+    rot_deg = np.degrees(np.linalg.norm(ex[:, 0:3], axis=1))
+    rot_sig_deg = np.degrees(np.sqrt(np.sum(ex[:, 6:9] ** 2, axis=1)))  # σ of the norm (RMS sense)
+    tr_m = np.linalg.norm(ex[:, 3:6], axis=1)
+    tr_sig_m = np.sqrt(np.sum(ex[:, 9:12] ** 2, axis=1))
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
+    return {
+        "time_offset_error": rms(td[:, 0]),
+        "time_offset_sigma": rms(td[:, 1]),
+        "time_offset_error_max": float(np.max(np.abs(td[:, 0]))),
+        "time_offset_within_3sigma": bool(np.all(np.abs(td[:, 0]) <= 3.0 * td[:, 1])),
+        "time_offset_converged_s": max(_converged_at(r.t, r.calib["t_d"][:, 0], 0.5e-3) for r in runs),
+        "extrinsic_error_deg": rms(rot_deg),
+        "extrinsic_sigma_deg": rms(rot_sig_deg),
+        "extrinsic_error_deg_max": float(rot_deg.max()),
+        "extrinsic_error_m": rms(tr_m),
+        "extrinsic_sigma_m": rms(tr_sig_m),
+        "extrinsic_error_m_max": float(tr_m.max()),
+        "extrinsic_within_3sigma": bool(np.all(np.abs(ex[:, 0:6]) <= 3.0 * ex[:, 6:12])),
+        "extrinsic_rotation_converged_s": max(
+            _converged_at(r.t, np.degrees(np.linalg.norm(r.calib["extrinsics"][:, 0:3], axis=1)), 0.2) for r in runs),
+        "extrinsic_translation_converged_s": max(
+            _converged_at(r.t, np.linalg.norm(r.calib["extrinsics"][:, 3:6], axis=1), 3e-3) for r in runs),
+    }
 
 
 def _format(s: dict) -> str:
@@ -868,22 +961,27 @@ def main(argv=None) -> int:
     ap.add_argument("--features", type=int, default=MsckfConfig.n_features, help="tracks at a time (default 50)")
     ap.add_argument("--clones", type=int, default=MsckfConfig.max_clones, help="window size (default 30)")
     ap.add_argument("--cam-rate", type=float, default=MsckfConfig.cam_rate, help="camera rate [Hz] (default 10)")
+    ap.add_argument("--landmarks", type=int, default=MsckfConfig.n_landmarks, help="landmarks in the world (default 3000)")
+    ap.add_argument("--pixel-noise", type=float, default=MsckfConfig.sigma_px, help="pixel noise sigma [px] (default 1)")
     ap.add_argument("--update", choices=("list", "compress"), default="list",
                     help="list: Filter.update gates and stacks; compress: chi2_gate + QR compression")
     ap.add_argument("--backend", default="auto", choices=("auto", "numba", "reference"), help="propagator backend")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     for name, v, lo in (("--runs", args.runs, 1), ("--features", args.features, 1), ("--clones", args.clones, 3),
-                        ("--slam", args.slam, 0)):
+                        ("--slam", args.slam, 0), ("--landmarks", args.landmarks, 10)):
         if v < lo:
             ap.error(f"{name} must be >= {lo}, got {v}")
     if not (math.isfinite(args.duration) and args.duration >= 2.0):
         ap.error(f"--duration must be a finite number >= 2 s, got {args.duration}")
+    if not (math.isfinite(args.pixel_noise) and args.pixel_noise > 0.0):
+        ap.error(f"--pixel-noise must be a positive number of pixels, got {args.pixel_noise}")
     if not (math.isfinite(args.cam_rate) and 1.0 <= args.cam_rate <= 50.0):
         ap.error(f"--cam-rate must be in [1, 50] Hz, got {args.cam_rate}")
     cfg = MsckfConfig(duration=args.duration, fej=args.fej, calibrate=args.calibrate, slam=args.slam,
                       n_features=args.features, max_clones=args.clones, cam_rate=args.cam_rate,
-                      update=args.update, backend=args.backend)
+                      update=args.update, backend=args.backend, n_landmarks=args.landmarks,
+                      sigma_px=args.pixel_noise)
     try:
         _require(cfg)
     except NotAvailableError as exc:
