@@ -742,7 +742,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
                 feats["triangulation_failed"] += 1
             else:
                 meas.append(mz)
-        feats["processed"] += len(meas)
+        feats["processed"] += len(meas) - sum(1 for mz in meas if mz.name.startswith("lm"))
         stacked = None
         if meas and cfg.update == "compress":
             ok = []
