@@ -202,3 +202,46 @@ def test_short_run_is_consistent_without_fej(ms):
     assert 0.85 < c["nis"] / c["dof"] < 1.15
     assert c["accepted"] > 0.9 * c["processed"]
     assert s["pos_rmse"] < 0.15
+
+
+def test_options_without_the_variable_api_stop_with_a_clear_error(ms, capsys, monkeypatch):
+    monkeypatch.setattr(ms, "_variable_api", lambda: None)
+    assert ms.main(["--calibrate", "--duration", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "--calibrate" in err and "not have" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("fej", ["on", "oc"])
+def test_short_run_is_consistent_with_fej_and_oc(ms, fej):
+    cfg = ms.MsckfConfig(duration=12.0, n_features=40, max_clones=15, fej=fej)
+    runs = [ms.run_msckf(s, cfg) for s in (0, 1, 2)]
+    s = ms.summarize(runs, cfg)
+    assert s["fej"] == fej
+    lo, hi = s["pose_anees_band"]
+    assert lo <= s["pose_anees"] <= hi
+    lo, hi = s["imu_anees_band"]
+    assert lo <= s["imu_anees"] <= hi
+    assert s["pos_rmse"] < 0.15
+
+
+def test_cli_json_calibration_keys(ms, capsys):
+    assert ms.main(["--runs", "1", "--duration", "4", "--features", "30", "--clones", "10", "--calibrate",
+                    "--fej", "on", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("time_offset_error", "time_offset_sigma", "extrinsic_error_deg", "extrinsic_sigma_deg",
+                "extrinsic_error_m", "extrinsic_sigma_m"):
+        assert isinstance(out[key], float) and np.isfinite(out[key]) and out[key] >= 0, key
+    assert isinstance(out["time_offset_within_3sigma"], bool)
+    # 4 s of data already shrink the 10 ms / 1 deg / 2 cm priors
+    assert out["time_offset_sigma"] < 5e-3 and out["extrinsic_sigma_deg"] < np.sqrt(3.0)
+
+
+def test_slam_landmarks_are_initialised_updated_and_marginalised(ms):
+    cfg = ms.MsckfConfig(duration=8.0, n_features=40, max_clones=10, slam=4)
+    r = ms.run_msckf(2, cfg)
+    f = r.features
+    assert f["slam_initialized"] >= 4 and f["slam_updates"] > 10 * f["slam_initialized"] / 4
+    assert f["filter"]["gated"] < 0.1 * f["filter"]["updates"]
+    s = ms.summarize([r], cfg)
+    lo, hi = s["pose_anees_band"]
+    assert lo <= s["pose_anees"] <= hi and s["pos_rmse"] < 0.15
