@@ -327,6 +327,8 @@ class MsckfConfig:
     cam_phase: float = 2.1e-3
     time_offset: float = 3e-3  # true t_d [s], t_imu = t_cam + t_d
     n_landmarks: int = 3000
+    world_radius: tuple = (7.0, 10.0)  # landmark shell radii [m]
+    period: float = 15.0  # figure-eight period [s] (shorter: faster rotation and acceleration)
     n_features: int = 50
     max_clones: int = 30
     sigma_px: float = 1.0
@@ -634,9 +636,9 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     t_wall = time.perf_counter()
     rng = np.random.default_rng(seed)
     frame = LocalFrame()
-    traj = FigureEightTrajectory()
+    traj = FigureEightTrajectory(period=cfg.period)
     camera = PinholeCamera()
-    world = make_landmarks(rng, cfg.n_landmarks)
+    world = make_landmarks(rng, cfg.n_landmarks, *cfg.world_radius)
     bg0 = rng.normal(0.0, 2e-3, 3)
     ba0 = rng.normal(0.0, 5e-2, 3)
     rec = simulate_imu(traj, frame, cfg.imu_rate, cfg.duration, noise=NOISE, rng=rng, bg0=bg0, ba0=ba0)
@@ -845,6 +847,8 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
         "max_clones": cfg.max_clones,
         "cam_rate": cfg.cam_rate,
         "landmarks": cfg.n_landmarks,
+        "world_radius": list(cfg.world_radius),
+        "period": cfg.period,
         "pixel_noise": cfg.sigma_px,
         "frames_per_run": F,
         "pos_rmse": float(np.sqrt(np.mean([np.mean(np.sum(r.pos_err**2, axis=1)) for r in runs]))),
@@ -962,6 +966,10 @@ def main(argv=None) -> int:
     ap.add_argument("--clones", type=int, default=MsckfConfig.max_clones, help="window size (default 30)")
     ap.add_argument("--cam-rate", type=float, default=MsckfConfig.cam_rate, help="camera rate [Hz] (default 10)")
     ap.add_argument("--landmarks", type=int, default=MsckfConfig.n_landmarks, help="landmarks in the world (default 3000)")
+    ap.add_argument("--period", type=float, default=MsckfConfig.period,
+                    help="figure-eight period [s] (default 15; 8 gives ~2x the rotation rates)")
+    ap.add_argument("--world-radius", type=float, nargs=2, default=MsckfConfig.world_radius, metavar=("MIN", "MAX"),
+                    help="radii of the landmark shell around the figure eight [m] (default 7 10)")
     ap.add_argument("--pixel-noise", type=float, default=MsckfConfig.sigma_px, help="pixel noise sigma [px] (default 1)")
     ap.add_argument("--update", choices=("list", "compress"), default="list",
                     help="list: Filter.update gates and stacks; compress: chi2_gate + QR compression")
@@ -974,6 +982,11 @@ def main(argv=None) -> int:
             ap.error(f"{name} must be >= {lo}, got {v}")
     if not (math.isfinite(args.duration) and args.duration >= 2.0):
         ap.error(f"--duration must be a finite number >= 2 s, got {args.duration}")
+    r0, r1 = args.world_radius
+    if not (math.isfinite(r0) and math.isfinite(r1) and 4.5 <= r0 < r1):
+        ap.error(f"--world-radius needs 4.5 <= MIN < MAX (the figure eight spans 4 m from the centre), got {r0} {r1}")
+    if not (math.isfinite(args.period) and 4.0 <= args.period <= 120.0):
+        ap.error(f"--period must be in [4, 120] s, got {args.period}")
     if not (math.isfinite(args.pixel_noise) and args.pixel_noise > 0.0):
         ap.error(f"--pixel-noise must be a positive number of pixels, got {args.pixel_noise}")
     if not (math.isfinite(args.cam_rate) and 1.0 <= args.cam_rate <= 50.0):
@@ -981,7 +994,7 @@ def main(argv=None) -> int:
     cfg = MsckfConfig(duration=args.duration, fej=args.fej, calibrate=args.calibrate, slam=args.slam,
                       n_features=args.features, max_clones=args.clones, cam_rate=args.cam_rate,
                       update=args.update, backend=args.backend, n_landmarks=args.landmarks,
-                      sigma_px=args.pixel_noise)
+                      sigma_px=args.pixel_noise, world_radius=(r0, r1), period=args.period)
     try:
         _require(cfg)
     except NotAvailableError as exc:
