@@ -3,11 +3,12 @@ r"""A feature-based MSCKF on simulated data, written on eskf's public API only.
 
 What it simulates (all truth from closed-form motion, never from the filter)
 -------------------------------------------------------------------------
-* Motion: :class:`eskf.simulate.FigureEightTrajectory` (defaults), local frame, gravity (0, 0, −9.81).
+* Motion: :class:`eskf.simulate.FigureEightTrajectory` with an 8 s period (``--period``; body rate up
+  to 1.15 rad/s, acceleration up to 4.1 m/s², speed up to 3.9 m/s), local frame, gravity (0, 0, −9.81).
 * IMU: 200 Hz point samples (:func:`eskf.simulate.simulate_imu`) with white noise and bias random
   walks (EuRoC / ADIS16448 densities), random initial biases.
-* World: ``--landmarks`` points (default 3000) in a cylindrical shell (radius 7–10 m, height −1…3.5 m)
-  around the figure eight.
+* World: ``--landmarks`` points (default 3000) in a cylindrical shell (radius 4.5–7 m, ``--world-radius``,
+  height −1…3.5 m) around the figure eight, a room-sized scene.
 * Camera: pinhole 752 × 480 px, ``f = 460 px``, ``c = (376, 240)``, looking along the IMU's +x with
   non-identity extrinsics ``q_CI`` (JPL, ``x_C = C(q_CI)(x_I − ᴵp_C)``) and a lever arm
   ``ᴵp_C = (0.10, −0.04, 0.03) m``. Frames at ``--cam-rate`` (default 10 Hz) at IMU-clock times
@@ -327,8 +328,8 @@ class MsckfConfig:
     cam_phase: float = 2.1e-3
     time_offset: float = 3e-3  # true t_d [s], t_imu = t_cam + t_d
     n_landmarks: int = 3000
-    world_radius: tuple = (7.0, 10.0)  # landmark shell radii [m]
-    period: float = 15.0  # figure-eight period [s] (shorter: faster rotation and acceleration)
+    world_radius: tuple = (4.5, 7.0)  # landmark shell radii [m]
+    period: float = 8.0  # figure-eight period [s] (shorter: faster rotation and acceleration)
     n_features: int = 50
     max_clones: int = 30
     sigma_px: float = 1.0
@@ -356,6 +357,7 @@ class RunResult:
     att_err: np.ndarray  # (F, 3) δθ [rad]
     nees_imu: np.ndarray  # (F,) 15 dof
     nees_pose: np.ndarray  # (F,) 6 dof
+    nees_yaw: np.ndarray  # (F,) 1 dof: the global yaw error (about gravity)
     cost_us: dict  # part -> (F,) µs
     features: dict  # counters
     calib: dict = field(default_factory=dict)  # name -> (F, k) errors and sigmas
@@ -660,7 +662,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     cost = {k: [] for k in parts}
     feats = {"observations": 0, "tracks": 0, "processed": 0, "triangulation_failed": 0, "gated": 0, "accepted": 0,
              "nis": 0.0, "dof": 0, "slam_initialized": 0, "slam_updates": 0}
-    out_t, pos_err, att_err, nees_imu, nees_pose = [], [], [], [], []
+    out_t, pos_err, att_err, nees_imu, nees_pose, nees_yaw = [], [], [], [], [], []
     calib: dict[str, list] = {}
     tracks: list[Track] = []
     next_id = 0
@@ -790,6 +792,9 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         nees_imu.append(float(e @ np.linalg.solve(P_imu, e)))
         idx = np.r_[0:3, 12:15]
         nees_pose.append(float(e[idx] @ np.linalg.solve(P_imu[np.ix_(idx, idx)], e[idx])))
+        # yaw about gravity, the unobservable rotation: δθ_G = Ĉᵀ δθ, its z component, σ² = uᵀ P_θθ u
+        u = filt.state.C_IG[:, 2]  # Ĉ ẑ
+        nees_yaw.append(float((u @ e[0:3]) ** 2 / (u @ P_imu[0:3, 0:3] @ u)))
         if cfg.calibrate:  # estimate − truth for t_d; truth ⊟ estimate for the extrinsics; σ beside
             calib.setdefault("t_d", []).append([est.time_offset() - cfg.time_offset, float(filt.sigma("t_d")[0])])
             q_e, p_e = est.extrinsics()
@@ -805,6 +810,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         att_err=np.array(att_err),
         nees_imu=np.array(nees_imu),
         nees_pose=np.array(nees_pose),
+        nees_yaw=np.array(nees_yaw),
         cost_us={k: np.array(v) for k, v in cost.items()},
         features=feats | {"filter": asdict(filt.counters)},
         calib={k: np.array(v) for k, v in calib.items()},
@@ -835,6 +841,7 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
     t = runs[0].t[:F]
     pose = _nees_summary(np.stack([r.nees_pose[:F] for r in runs]), 6, t)
     imu = _nees_summary(np.stack([r.nees_imu[:F] for r in runs]), 15, t)
+    yaw = _nees_summary(np.stack([r.nees_yaw[:F] for r in runs]), 1, t)
     out: dict = {
         "runs": R,
         "seeds": [r.seed for r in runs],
@@ -864,6 +871,11 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
         "imu_anees_fraction_inside": imu["fraction_inside"],
         "imu_anees_last_10s": imu["last_10s"],
         "imu_anees_by_10s": imu["by_10s"],
+        "yaw_anees": yaw["average"],
+        "yaw_anees_band": yaw["band"],
+        "yaw_anees_fraction_inside": yaw["fraction_inside"],
+        "yaw_anees_last_10s": yaw["last_10s"],
+        "yaw_anees_by_10s": yaw["by_10s"],
     }
     fsum: dict = {}
     for r in runs:
@@ -880,7 +892,8 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
         out.update(_calib_summary(runs))
     out["per_run"] = [
         {"seed": r.seed, "pos_rmse": r.pos_rmse, "att_rmse_deg": r.att_rmse_deg,
-         "pose_anees": float(r.nees_pose.mean()), "imu_anees": float(r.nees_imu.mean()), "seconds": r.seconds}
+         "pose_anees": float(r.nees_pose.mean()), "imu_anees": float(r.nees_imu.mean()),
+         "yaw_anees": float(r.nees_yaw.mean()), "seconds": r.seconds}
         | {k: v[-1].tolist() for k, v in r.calib.items()}
         for r in runs
     ]
@@ -932,7 +945,7 @@ def _format(s: dict) -> str:
         f"{s['features']} features, {s['max_clones']} clones",
         f"position RMSE {s['pos_rmse']:.4f} m (final {s['pos_err_final']:.4f} m), attitude RMSE {s['att_rmse_deg']:.4f} deg",
     ]
-    for key, dof in (("pose", 6), ("imu", 15)):
+    for key, dof in (("pose", 6), ("imu", 15), ("yaw", 1)):
         lo, hi = s[f"{key}_anees_band"]
         a = s[f"{key}_anees"]
         lines.append(
@@ -967,9 +980,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cam-rate", type=float, default=MsckfConfig.cam_rate, help="camera rate [Hz] (default 10)")
     ap.add_argument("--landmarks", type=int, default=MsckfConfig.n_landmarks, help="landmarks in the world (default 3000)")
     ap.add_argument("--period", type=float, default=MsckfConfig.period,
-                    help="figure-eight period [s] (default 15; 8 gives ~2x the rotation rates)")
+                    help="figure-eight period [s] (default 8)")
     ap.add_argument("--world-radius", type=float, nargs=2, default=MsckfConfig.world_radius, metavar=("MIN", "MAX"),
-                    help="radii of the landmark shell around the figure eight [m] (default 7 10)")
+                    help="radii of the landmark shell around the figure eight [m] (default 4.5 7)")
     ap.add_argument("--pixel-noise", type=float, default=MsckfConfig.sigma_px, help="pixel noise sigma [px] (default 1)")
     ap.add_argument("--update", choices=("list", "compress"), default="list",
                     help="list: Filter.update gates and stacks; compress: chi2_gate + QR compression")
