@@ -245,3 +245,20 @@ def test_slam_landmarks_are_initialised_updated_and_marginalised(ms):
     s = ms.summarize([r], cfg)
     lo, hi = s["pose_anees_band"]
     assert lo <= s["pose_anees"] <= hi and s["pos_rmse"] < 0.15
+
+
+def test_online_calibration_converges_inside_3_sigma(ms):
+    """Smaller version of the issue-16 claim (the full one, 5 runs x 30 s, is a script run reported
+    in docs/msckf-example.md): from 10 ms / 1 deg / 2 cm off, one 15 s run brings t_d below 0.5 ms
+    and the rotation below 0.2 deg, the lever arm below 6 mm, each component inside its 3 sigma."""
+    cfg = ms.MsckfConfig(duration=15.0, fej="on", calibrate=True)
+    r = ms.run_msckf(0, cfg)
+    s = ms.summarize([r], cfg)
+    assert r.calib["t_d"][0, 0] == pytest.approx(10e-3, abs=1e-9)  # started 10 ms off
+    assert s["time_offset_error"] < 0.5e-3 and s["time_offset_within_3sigma"]
+    assert s["time_offset_converged_s"] < 15.0
+    assert s["extrinsic_error_deg"] < 0.2 and s["extrinsic_error_m"] < 6e-3
+    assert s["extrinsic_within_3sigma"]
+    assert s["extrinsic_sigma_deg"] < 0.1 and s["extrinsic_sigma_m"] < 1e-2
+    lo, hi = s["pose_anees_band"]
+    assert lo <= s["pose_anees"] <= hi
