@@ -358,7 +358,8 @@ class RunResult:
     nees_imu: np.ndarray  # (F,) 15 dof
     nees_pose: np.ndarray  # (F,) 6 dof
     nees_yaw: np.ndarray  # (F,) 1 dof: the global yaw error (about gravity)
-    cost_us: dict  # part -> (F,) µs
+    cost_us: dict  # part -> (F,) µs, wall clock
+    cost_cpu_us: dict  # part -> (F,) µs, process CPU time
     features: dict  # counters
     calib: dict = field(default_factory=dict)  # name -> (F, k) errors and sigmas
     seconds: float = 0.0
@@ -659,7 +660,8 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     p_GC_true = kin.p + np.einsum("nji,j->ni", quat_to_rot(kin.q_IG), P_I_C_TRUE)
 
     parts = ("propagation", "linearization", "update", "marginalization", "rest")
-    cost = {k: [] for k in parts}
+    cost = {k: [] for k in parts}  # wall clock
+    cost_cpu = {k: [] for k in parts}  # process CPU time (less sensitive to a loaded machine)
     feats = {"observations": 0, "tracks": 0, "processed": 0, "triangulation_failed": 0, "gated": 0, "accepted": 0,
              "nis": 0.0, "dof": 0, "slam_initialized": 0, "slam_updates": 0}
     out_t, pos_err, att_err, nees_imu, nees_pose, nees_yaw = [], [], [], [], [], []
@@ -671,6 +673,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     for f in range(t_frames.shape[0]):
         t_cam = float(t_cams[f])
         c0 = time.perf_counter()
+        u0 = time.process_time()
         while not filt.can_clone_at(t_cam):
             filt.feed_imu(rec.t[i:i + cfg.burst], rec.omega_m[i:i + cfg.burst], rec.accel_m[i:i + cfg.burst])
             i += cfg.burst
@@ -678,6 +681,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
                 raise RuntimeError("ran out of IMU samples")
         filt.propagate_and_clone(t_cam)
         c1 = time.perf_counter()
+        u1 = time.process_time()
 
         # Simulated tracker: observe the tracked landmarks from the true camera pose, then top up.
         pc_all = (world - p_GC_true[f]) @ C_CG_true[f].T
@@ -706,6 +710,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         tracks = alive
         feats["observations"] += len(alive)
         c2 = time.perf_counter()
+        u2 = time.process_time()
 
         # SLAM landmarks whose track ended leave the state.
         for tr in finished:
@@ -761,6 +766,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
             if ok:
                 stacked = compress(stack_measurements(ok))
         c3 = time.perf_counter()
+        u3 = time.process_time()
         if meas:
             if cfg.update == "compress":
                 if stacked is not None:
@@ -773,8 +779,10 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
                     feats["nis"] += x.nis
                     feats["dof"] += x.dof
         c4 = time.perf_counter()
+        u4 = time.process_time()
         filt.trim_window()
         c5 = time.perf_counter()
+        u5 = time.process_time()
 
         # Metrics against the closed-form truth at the filter time.
         t_f = filt.t
@@ -801,8 +809,11 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
             calib.setdefault("extrinsics", []).append(
                 np.concatenate([extrinsic_error(Q_CI_TRUE, P_I_C_TRUE, q_e, p_e), filt.sigma("cam0")]))
         c6 = time.perf_counter()
+        u6 = time.process_time()
         for k, dt in zip(parts, (c1 - c0, c3 - c2, c4 - c3, c5 - c4, (c2 - c1) + (c6 - c5)), strict=True):
             cost[k].append(1e6 * dt)
+        for k, dt in zip(parts, (u1 - u0, u3 - u2, u4 - u3, u5 - u4, (u2 - u1) + (u6 - u5)), strict=True):
+            cost_cpu[k].append(1e6 * dt)
     return RunResult(
         seed=seed,
         t=np.array(out_t),
@@ -812,6 +823,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         nees_pose=np.array(nees_pose),
         nees_yaw=np.array(nees_yaw),
         cost_us={k: np.array(v) for k, v in cost.items()},
+        cost_cpu_us={k: np.array(v) for k, v in cost_cpu.items()},
         features=feats | {"filter": asdict(filt.counters)},
         calib={k: np.array(v) for k, v in calib.items()},
         seconds=time.perf_counter() - t_wall,
@@ -888,6 +900,10 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
     }
     out["cost_us"]["total"] = float(np.median(np.concatenate([sum(r.cost_us.values()) for r in runs])))
     out["cost_us_mean"] = {k: float(np.mean(np.concatenate([r.cost_us[k] for r in runs]))) for k in runs[0].cost_us}
+    out["cost_cpu_us"] = {
+        k: float(np.median(np.concatenate([r.cost_cpu_us[k] for r in runs]))) for k in runs[0].cost_cpu_us
+    }
+    out["cost_cpu_us"]["total"] = float(np.median(np.concatenate([sum(r.cost_cpu_us.values()) for r in runs])))
     if cfg.calibrate:
         out.update(_calib_summary(runs))
     out["per_run"] = [
@@ -959,7 +975,8 @@ def _format(s: dict) -> str:
     for k in ("time_offset_error", "extrinsic_error_deg", "extrinsic_error_m"):
         if k in s:
             lines.append(f"{k} {s[k]:.4g} (sigma {s[k.replace('error', 'sigma')]:.4g})")
-    lines.append("per-frame cost [us, median]: " + ", ".join(f"{k} {v:.0f}" for k, v in s["cost_us"].items()))
+    lines.append("per-frame cost [us, median, wall]: " + ", ".join(f"{k} {v:.0f}" for k, v in s["cost_us"].items()))
+    lines.append("per-frame cost [us, median, CPU]:  " + ", ".join(f"{k} {v:.0f}" for k, v in s["cost_cpu_us"].items()))
     return "\n".join(lines)
 
 
