@@ -422,24 +422,26 @@ def _nominal(prop, state, intr, t_end):
     return propagate_with_intrinsics(prop, state, intr, REC.t, REC.omega_m, REC.accel_m, t_end)[0]
 
 
-def test_intrinsics_transition_against_central_differences():
+@pytest.mark.parametrize("kind, intr", [("identity", ImuIntrinsics("kalibr")), ("random", INTR)],
+                         ids=["identity", "random"])
+def test_intrinsics_transition_against_central_differences(kind, intr):
     prop = Propagator(FRAME, NOISE, backend="reference", sample_model="linear")
-    f = _filter(prop)
-    f.add_variable("imu", ImuIntrinsicsVar(INTR), np.eye(24) * 1e-6)
+    f = _filter(prop, kind)
+    f.add_variable("imu", ImuIntrinsicsVar(intr), np.eye(24) * 1e-6)
     f.add_variable("lm0", Landmark([1, 2, 3]), np.eye(3))
     s0 = f.state
     t1 = 0.06
     P_before = f.P.copy()
     f.propagate_to(t1)
     s1 = f.state
-    iv = ImuIntrinsicsVar(INTR)
+    iv = ImuIntrinsicsVar(intr)
     h = 1e-6
     Phi_x = np.zeros((15, 15))
     for i in range(15):
         e = np.zeros(15)
         e[i] = h
-        Phi_x[:, i] = (_nominal(prop, s0.boxplus(e), INTR, t1).boxminus(s1)
-                       - _nominal(prop, s0.boxplus(-e), INTR, t1).boxminus(s1)) / (2 * h)
+        Phi_x[:, i] = (_nominal(prop, s0.boxplus(e), intr, t1).boxminus(s1)
+                       - _nominal(prop, s0.boxplus(-e), intr, t1).boxminus(s1)) / (2 * h)
     Phi_i = np.zeros((15, 24))
     for i in range(24):
         e = np.zeros(24)
@@ -454,14 +456,17 @@ def test_intrinsics_transition_against_central_differences():
     np.testing.assert_allclose(P[:15, bi], expected[:, bi], atol=1e-11)
     np.testing.assert_allclose(P[:15, bl], expected[:, bl], atol=1e-11)
     np.testing.assert_array_equal(P[15:, 15:], P_before[15:, 15:])
-    # the nominal uses the corrected samples: without intrinsics it ends elsewhere
-    g = _filter(prop)
+    # the nominal uses the corrected samples: without intrinsics it ends elsewhere (identity: the same)
+    g = _filter(prop, kind)
     g.propagate_to(t1)
-    assert np.linalg.norm(g.state.boxminus(s1)) > 1e-4
+    if kind == "random":
+        assert np.linalg.norm(g.state.boxminus(s1)) > 1e-4
+    else:
+        np.testing.assert_allclose(g.state.boxminus(s1), 0.0, atol=1e-9)
     # marginalised intrinsics still correct the samples (as constants)
     f.marginalize_variable("imu")
     f.propagate_to(t1 + 0.02)
-    np.testing.assert_allclose(f.state.boxminus(_nominal(prop, s1, INTR, t1 + 0.02)), 0.0, atol=1e-12)
+    np.testing.assert_allclose(f.state.boxminus(_nominal(prop, s1, intr, t1 + 0.02)), 0.0, atol=1e-12)
 
 
 # ------------------------------------------------------------------ initialisation from a measurement
@@ -476,7 +481,12 @@ def test_add_landmark_invertible_matches_eskf_landmarks(prop):
     P = f.P.copy()
     sl = f.block("clone-1")
     P_aug, df = lm.initialize_invertible(P, np.arange(sl.start, sl.stop), H_pose, H_f, z - zhat, R)
+    g = _with_variables(prop)
+    H_full = np.zeros((3, P.shape[0]))
+    H_full[:, sl] = H_pose
     assert f.add_variable_from_measurement("lm1", guess, {"clone-1": H_pose}, H_f, z - zhat, R)
+    assert g.add_variable_from_measurement("lm1", guess, H_full, H_f, z - zhat, R)  # full-width H_x
+    np.testing.assert_array_equal(g.P, f.P)
     np.testing.assert_allclose(f.variable("lm1").p_G, guess.p_G + df, atol=1e-14)
     assert f.first_estimate("lm1") is f.variable("lm1")
     # lm1 is appended after the other variables: move its rows there in the reference
@@ -587,3 +597,88 @@ def test_filter_observability_nullspace(lin, expected):
     dim = int(np.sum(rel < 1e-10))
     assert dim == expected, f"{lin}: null space {dim}, expected {expected}; σ/σ_max = {rel[-6:]}"
     assert rel[-expected - 1] > 1e-5
+
+
+def test_predict_pose_uses_the_imu_intrinsics():
+    prop = Propagator(FRAME, NOISE, backend="reference", sample_model="linear")
+    f = _filter(prop)
+    f.add_variable("imu", ImuIntrinsicsVar(INTR), np.eye(24) * 1e-6)
+    pred = f.predict_pose(0.05)
+    f.propagate_to(0.05)
+    np.testing.assert_allclose(pred.boxminus(f.state), 0.0, atol=1e-12)
+
+
+# ------------------------------------------------------------------ documentation
+def test_vio_state_page_example_runs(tmp_path, monkeypatch):
+    """The ```python block of docs/vio-state.md executes (its asserts included)."""
+    import re
+    import runpy
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "vio-state.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    for i, code in enumerate(blocks):
+        path = tmp_path / f"vio_state_block_{i}.py"
+        path.write_text(code, encoding="utf-8")
+        runpy.run_path(str(path), run_name="__main__")
+
+
+def test_online_time_offset_converges_to_the_truth():
+    """End to end, the sign included: camera frames stamped ``t_cam`` are taken at
+    ``t_cam + t_d`` (t_d = 12 ms); a position fix of each new clone from the truth at that time
+    (1 mm) drives ``t̂_d`` from 0 (σ 20 ms) to the truth within its 3σ."""
+    td_true = 0.012
+    traj = FigureEightTrajectory()
+    rec = simulate_imu(traj, FRAME, duration=3.2)
+    prop = Propagator(FRAME, NOISE, backend="reference")
+    f = Filter(prop, rec.truth.state(0), P0 * 1e-4, max_clones=3)
+    f.feed_imu(rec.t, rec.omega_m, rec.accel_m)
+    f.add_variable("td", TimeOffset(0.0), [[0.02**2]])
+    rng = np.random.default_rng(3)
+    for k in range(1, 30):
+        t_cam = 0.1 * k
+        f.propagate_and_clone(t_cam)
+        z = traj.state_at(t_cam + td_true).p + rng.normal(size=3) * 1e-3
+        f.update(Measurement(z - f.clones[-1].p, {"clone-1.p": np.eye(3)}, np.eye(3) * 1e-6, "fix"))
+    err = f.time_offset - td_true
+    sigma = float(f.sigma("td")[0])
+    assert abs(err) < 3 * sigma and abs(err) < 1e-3 and sigma < 1e-3, (err, sigma)
+
+
+def test_clone_with_time_offset_when_the_buffer_compacts(prop):
+    """A full slot table with padded variables: the next clone packs the array first (the time
+    offset's row moves) and still gets the brute-force covariance."""
+    def make():
+        f = Filter(prop, _initial("random"), P0, max_clones=None)
+        f.feed_imu(REC.t, REC.omega_m, REC.accel_m)
+        f.add_variable("lm0", Landmark([1, 2, 3]), np.eye(3))
+        f.add_variable("td", TimeOffset(0.003), [[1e-5]])
+        f.add_variable("lm1", Landmark([3, 2, 1]), np.eye(3))
+        for k in range(5):
+            f.propagate_and_clone(0.05 * (k + 1))
+        return f
+
+    a, b = make(), make()
+    cov = b._cov
+    while cov.free:  # fill the remaining slots (as clones would), then free them again
+        cov.allocate()
+    assert cov._unused() >= 6
+    t_imu = 0.3 + 0.003
+    h = 1e-4
+    j = ClonePose.of(a.predict_pose(t_imu + h)).boxminus(ClonePose.of(a.predict_pose(t_imu - h))) / (2 * h)
+    a.propagate_to(t_imu)
+    Pa = a.P.copy()
+    td_row = cov.vars["td"][0]
+    b.propagate_and_clone(0.3)
+    assert cov.vars["td"][0] != td_row  # packed: the time offset moved
+    J = np.zeros((6, 16))
+    J[:3, 0:3] = np.eye(3)
+    J[3:, 12:15] = np.eye(3)
+    J[:, 15] = j
+    expected = cal.augment_covariance(Pa, J, list(range(15)) + [a.block("td").start])
+    n = Pa.shape[0]
+    np.testing.assert_allclose(b.P[:n, :n], expected[:n, :n], rtol=0, atol=1e-15)
+    scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))[n:]
+    assert np.max(np.abs(b.P[n:] - expected[n:]) / scale) < 1e-6
