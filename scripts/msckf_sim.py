@@ -45,11 +45,11 @@ they stop with a clear "not available" message (exit 2) instead of running somet
 
 What it reports
 ---------------
-Position and attitude RMSE over all frames and runs; pose (δθ, p̃; 6 dof) and IMU (15 dof) NEES at
-every frame after the update, its average per run and over runs (ANEES), with the 99 % band of the
+Position and attitude RMSE over all frames and runs; pose (δθ, p̃; 6 dof), IMU (15 dof) and yaw
+(1 dof, the attitude error about gravity) NEES at every frame after the update, its average per run and over runs (ANEES), with the 99 % band of the
 R-run mean, ``[χ²₀.₀₀₅(R d), χ²₀.₉₉₅(R d)] / R`` (scipy), and the fraction of frames whose run-mean
 is inside it; with ``--calibrate`` the final ``t_d`` and extrinsic errors with their σ; the per-frame
-cost split (µs, medians) into propagation (``feed_imu`` + ``propagate_and_clone``), linearisation
+cost split (µs, medians of wall clock and of process CPU time) into propagation (``feed_imu`` + ``propagate_and_clone``), linearisation
 (triangulation, Jacobians, null space, gating or compression), update (:meth:`Filter.update`),
 marginalisation (:meth:`Filter.trim_window`) and the rest (simulated tracking and metrics).
 
@@ -57,6 +57,8 @@ Usage::
 
     python scripts/msckf_sim.py --runs 5 --duration 60 --seed 0 --fej off
     python scripts/msckf_sim.py --runs 3 --duration 30 --seed 0 --fej on --calibrate --json
+
+Measured figures (60 s, several seeds, FEJ/OC, calibration, cost): docs/msckf-example.md.
 """
 
 from __future__ import annotations

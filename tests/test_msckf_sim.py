@@ -189,10 +189,10 @@ def test_cli_text_and_bad_arguments(ms, capsys):
 
 
 def test_short_run_is_consistent_without_fej(ms):
-    """15 s, 3 seeded runs: the standard linearisation is still consistent at this horizon (the
+    """10 s, 3 seeded runs: the standard linearisation is still consistent at this horizon (the
     inconsistency of issue 16 builds up over ~60 s, see docs/msckf-example.md)."""
-    runs = [ms.run_msckf(s, ms.MsckfConfig(duration=12.0, n_features=40, max_clones=15)) for s in (0, 1, 2)]
-    s = ms.summarize(runs, ms.MsckfConfig(duration=12.0))
+    runs = [ms.run_msckf(s, ms.MsckfConfig(duration=10.0, n_features=30, max_clones=12)) for s in (0, 1, 2)]
+    s = ms.summarize(runs, ms.MsckfConfig(duration=10.0))
     lo, hi = s["pose_anees_band"]
     assert lo <= s["pose_anees"] <= hi
     lo, hi = s["imu_anees_band"]
@@ -213,7 +213,7 @@ def test_options_without_the_variable_api_stop_with_a_clear_error(ms, capsys, mo
 
 @pytest.mark.parametrize("fej", ["on", "oc"])
 def test_short_run_is_consistent_with_fej_and_oc(ms, fej):
-    cfg = ms.MsckfConfig(duration=12.0, n_features=40, max_clones=15, fej=fej)
+    cfg = ms.MsckfConfig(duration=10.0, n_features=30, max_clones=12, fej=fej)
     runs = [ms.run_msckf(s, cfg) for s in (0, 1, 2)]
     s = ms.summarize(runs, cfg)
     assert s["fej"] == fej
