@@ -360,6 +360,7 @@ class RunResult:
     nees_imu: np.ndarray  # (F,) 15 dof
     nees_pose: np.ndarray  # (F,) 6 dof
     nees_yaw: np.ndarray  # (F,) 1 dof: the global yaw error (about gravity)
+    yaw: np.ndarray  # (F, 2) that yaw error [rad] and its σ [rad]
     cost_us: dict  # part -> (F,) µs, wall clock
     cost_cpu_us: dict  # part -> (F,) µs, process CPU time
     features: dict  # counters
@@ -666,7 +667,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     cost_cpu = {k: [] for k in parts}  # process CPU time (less sensitive to a loaded machine)
     feats = {"observations": 0, "tracks": 0, "processed": 0, "triangulation_failed": 0, "gated": 0, "accepted": 0,
              "nis": 0.0, "dof": 0, "slam_initialized": 0, "slam_updates": 0}
-    out_t, pos_err, att_err, nees_imu, nees_pose, nees_yaw = [], [], [], [], [], []
+    out_t, pos_err, att_err, nees_imu, nees_pose, nees_yaw, yaw = [], [], [], [], [], [], []
     calib: dict[str, list] = {}
     tracks: list[Track] = []
     next_id = 0
@@ -804,7 +805,8 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         nees_pose.append(float(e[idx] @ np.linalg.solve(P_imu[np.ix_(idx, idx)], e[idx])))
         # yaw about gravity, the unobservable rotation: δθ_G = Ĉᵀ δθ, its z component, σ² = uᵀ P_θθ u
         u = filt.state.C_IG[:, 2]  # Ĉ ẑ
-        nees_yaw.append(float((u @ e[0:3]) ** 2 / (u @ P_imu[0:3, 0:3] @ u)))
+        yaw.append((float(u @ e[0:3]), float(np.sqrt(u @ P_imu[0:3, 0:3] @ u))))
+        nees_yaw.append((yaw[-1][0] / yaw[-1][1]) ** 2)
         if cfg.calibrate:  # estimate − truth for t_d; truth ⊟ estimate for the extrinsics; σ beside
             calib.setdefault("t_d", []).append([est.time_offset() - cfg.time_offset, float(filt.sigma("t_d")[0])])
             q_e, p_e = est.extrinsics()
@@ -824,6 +826,7 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
         nees_imu=np.array(nees_imu),
         nees_pose=np.array(nees_pose),
         nees_yaw=np.array(nees_yaw),
+        yaw=np.array(yaw),
         cost_us={k: np.array(v) for k, v in cost.items()},
         cost_cpu_us={k: np.array(v) for k, v in cost_cpu.items()},
         features=feats | {"filter": asdict(filt.counters)},
