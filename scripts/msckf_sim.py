@@ -444,13 +444,8 @@ class _Estimator:
         return float(self.filt.variable(self.td_name).t_d)
 
     def first_clones(self):
-        """First estimates of the clones (their value when cloned), window order."""
-        filt = self.filt
-        for attr in ("clones_fej", "first_estimate_clones", "clone_first_estimates"):
-            fe = getattr(filt, attr, None)
-            if fe is not None:
-                return tuple(fe() if callable(fe) else fe)
-        return tuple(filt.first_estimate(f"clone{k}") for k in range(filt.n_clones))
+        """First estimates of the clones (their value when cloned), window order: ``Filter.clones_fej``."""
+        return self.filt.clones_fej
 
     def jacobian_clones(self):
         """Clone poses at which the pose Jacobians are evaluated."""
