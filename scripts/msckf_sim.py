@@ -418,8 +418,9 @@ class _Estimator:
     value when cloned / initialised, OpenVINS' FEJ), the residual at the current estimates;
     ``--fej oc`` keeps the current estimates and projects each observation's pose Jacobian so that
     the yaw and translation directions of the clone's first ("null") estimate are unobservable
-    (:func:`eskf.consistency.oc_measurement_jacobian`, msckf_vio). The extrinsics Jacobian always
-    uses the current extrinsics (they are observable; a first estimate 1° off would slow their
+    (:func:`eskf.consistency.oc_measurement_jacobian`, msckf_vio). The extrinsics are always taken
+    at their current estimate (rotating world and clones together leaves a pixel unchanged for any
+    fixed extrinsics, so ``H N = 0`` holds there too; a first estimate 1° off would only slow their
     convergence).
     """
 
