@@ -262,3 +262,30 @@ def test_online_calibration_converges_inside_3_sigma(ms):
     assert s["extrinsic_sigma_deg"] < 0.1 and s["extrinsic_sigma_m"] < 1e-2
     lo, hi = s["pose_anees_band"]
     assert lo <= s["pose_anees"] <= hi
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_observation_jacobians_are_blind_to_a_global_rotation_and_translation(ms, k):
+    """``H_pose N_clone + H_f N_f = 0`` for a global translation and a global rotation about any
+    axis (gravity's included: the unobservable yaw; eskf.consistency's JPL forms), at any
+    extrinsics: why the example may linearise the extrinsics at their current estimate under FEJ."""
+    from eskf import quat_to_rot, skew
+
+    cam = ms.PinholeCamera()
+    rng = np.random.default_rng(40 + k)
+    q, p = _poses()[k]
+    q_CI = quat_multiply(quat_exp(rng.normal(0.0, 0.2, 3)), ms.Q_CI_TRUE)
+    p_I_C = ms.P_I_C_TRUE + rng.normal(0.0, 0.05, 3)
+    p_f = _landmark_in_view(ms, q, p, q_CI, p_I_C)
+    _, H_pose, H_f, _, _ = ms.observation(cam, q, p, q_CI, p_I_C, p_f)
+    for axis in (np.array([0.0, 0.0, -9.81]), *np.eye(3)):
+        N_clone = np.zeros((6, 4))
+        N_clone[3:6, 0:3] = np.eye(3)
+        N_clone[0:3, 3] = quat_to_rot(q) @ axis
+        N_clone[3:6, 3] = -skew(p) @ axis
+        N_f = np.concatenate([np.eye(3), (-skew(p_f) @ axis)[:, None]], axis=1)
+        assert np.abs(H_pose @ N_clone + H_f @ N_f).max() < 1e-9 * np.abs(H_pose).max()
+    # a sign slip in the attitude block is seen
+    H_bad = H_pose.copy()
+    H_bad[:, 0:3] *= -1.0
+    assert np.abs(H_bad @ N_clone + H_f @ N_f).max() > 1e-3 * np.abs(H_pose).max()
