@@ -289,3 +289,17 @@ def test_observation_jacobians_are_blind_to_a_global_rotation_and_translation(ms
     H_bad = H_pose.copy()
     H_bad[:, 0:3] *= -1.0
     assert np.abs(H_bad @ N_clone + H_f @ N_f).max() > 1e-3 * np.abs(H_pose).max()
+
+
+def test_pinhole_agrees_with_eskf_camera_without_distortion(ms):
+    """The example's own pinhole model and eskf.camera.project (helper-independent implementations)
+    give the same pixels and point Jacobians when the distortion is zero."""
+    camera = pytest.importorskip("eskf.camera")
+    from eskf.variables import CameraIntrinsics
+
+    cam = ms.PinholeCamera()
+    intr = CameraIntrinsics(cam.fx, cam.fy, cam.cx, cam.cy, np.zeros(4), "radtan")
+    for p_C in ([0.3, -0.2, 2.0], [-1.1, 0.7, 5.5], [0.0, 0.0, 1.0]):
+        uv, J = cam.project(np.array(p_C))
+        uv2, J2, _ = camera.project(intr, p_C)
+        assert np.allclose(uv, uv2, atol=1e-9) and np.allclose(J, J2, atol=1e-9)
