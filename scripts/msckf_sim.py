@@ -68,7 +68,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -331,6 +331,7 @@ class MsckfConfig:
     time_offset: float = 3e-3  # true t_d [s], t_imu = t_cam + t_d
     n_landmarks: int = 3000
     world_radius: tuple = (4.5, 7.0)  # landmark shell radii [m]
+    imu_noise_scale: float = 1.0  # every IMU noise density × this (truth and filter alike)
     period: float = 8.0  # figure-eight period [s] (shorter: faster rotation and acceleration)
     n_features: int = 50
     max_clones: int = 30
@@ -643,10 +644,11 @@ def _run(seed: int, cfg: MsckfConfig) -> RunResult:
     world = make_landmarks(rng, cfg.n_landmarks, *cfg.world_radius)
     bg0 = rng.normal(0.0, 2e-3, 3)
     ba0 = rng.normal(0.0, 5e-2, 3)
-    rec = simulate_imu(traj, frame, cfg.imu_rate, cfg.duration, noise=NOISE, rng=rng, bg0=bg0, ba0=ba0)
+    noise = NOISE if cfg.imu_noise_scale == 1.0 else replace(NOISE, inflation=cfg.imu_noise_scale)
+    rec = simulate_imu(traj, frame, cfg.imu_rate, cfg.duration, noise=noise, rng=rng, bg0=bg0, ba0=ba0)
     truth0 = rec.truth.state(0)
     x0 = truth0.boxplus(-rng.normal(0.0, SIGMA0))
-    prop = Propagator(frame, NOISE, integrator="rk4", discretization="van_loan", phi="expm", backend=cfg.backend)
+    prop = Propagator(frame, noise, integrator="rk4", discretization="van_loan", phi="expm", backend=cfg.backend)
     filt, est = make_filter(cfg, prop, x0, np.diag(SIGMA0**2), seed)
 
     # Frames: true capture times on the IMU clock, their camera stamps, the true camera poses.
@@ -869,6 +871,7 @@ def summarize(runs: list[RunResult], cfg: MsckfConfig) -> dict:
         "landmarks": cfg.n_landmarks,
         "world_radius": list(cfg.world_radius),
         "period": cfg.period,
+        "imu_noise_scale": cfg.imu_noise_scale,
         "pixel_noise": cfg.sigma_px,
         "frames_per_run": F,
         "pos_rmse": float(np.sqrt(np.mean([np.mean(np.sum(r.pos_err**2, axis=1)) for r in runs]))),
@@ -1001,6 +1004,8 @@ def main(argv=None) -> int:
                     help="figure-eight period [s] (default 8)")
     ap.add_argument("--world-radius", type=float, nargs=2, default=MsckfConfig.world_radius, metavar=("MIN", "MAX"),
                     help="radii of the landmark shell around the figure eight [m] (default 4.5 7)")
+    ap.add_argument("--imu-noise-scale", type=float, default=1.0,
+                    help="multiply every IMU noise density (simulation and filter) by this (default 1: ADIS16448)")
     ap.add_argument("--pixel-noise", type=float, default=MsckfConfig.sigma_px, help="pixel noise sigma [px] (default 1)")
     ap.add_argument("--update", choices=("list", "compress"), default="list",
                     help="list: Filter.update gates and stacks; compress: chi2_gate + QR compression")
@@ -1018,6 +1023,8 @@ def main(argv=None) -> int:
         ap.error(f"--world-radius needs 4.5 <= MIN < MAX (the figure eight spans 4 m from the centre), got {r0} {r1}")
     if not (math.isfinite(args.period) and 4.0 <= args.period <= 120.0):
         ap.error(f"--period must be in [4, 120] s, got {args.period}")
+    if not (math.isfinite(args.imu_noise_scale) and 0.0 < args.imu_noise_scale <= 1000.0):
+        ap.error(f"--imu-noise-scale must be in (0, 1000], got {args.imu_noise_scale}")
     if not (math.isfinite(args.pixel_noise) and args.pixel_noise > 0.0):
         ap.error(f"--pixel-noise must be a positive number of pixels, got {args.pixel_noise}")
     if not (math.isfinite(args.cam_rate) and 1.0 <= args.cam_rate <= 50.0):
@@ -1025,7 +1032,8 @@ def main(argv=None) -> int:
     cfg = MsckfConfig(duration=args.duration, fej=args.fej, calibrate=args.calibrate, slam=args.slam,
                       n_features=args.features, max_clones=args.clones, cam_rate=args.cam_rate,
                       update=args.update, backend=args.backend, n_landmarks=args.landmarks,
-                      sigma_px=args.pixel_noise, world_radius=(r0, r1), period=args.period)
+                      sigma_px=args.pixel_noise, world_radius=(r0, r1), period=args.period,
+                      imu_noise_scale=args.imu_noise_scale)
     try:
         _require(cfg)
     except NotAvailableError as exc:
