@@ -1,9 +1,11 @@
 """Execute every notebook in notebooks/ top to bottom (one test per notebook).
 
 The kernel is the interpreter running the tests (a temporary ipykernel kernelspec pointing at
-``sys.executable``), with ``MPLBACKEND=Agg`` and the notebook folder as working directory. A notebook
-fails the test when a cell raises (the notebooks assert their own claims) or when it takes longer
-than its time budget. The stored notebooks must have cleared outputs.
+``sys.executable``), with matplotlib's inline backend (figures become PNG outputs, no window) and
+the notebook folder as working directory. A notebook fails the test when a cell raises (the
+notebooks assert their own claims) or when it takes longer than its time budget. The stored
+notebooks must have cleared outputs. Each executed notebook is saved to ``build/notebooks/``
+(git-ignored; ``scripts/notebook_copies.py``), where the documentation site takes its pages from.
 """
 
 from __future__ import annotations
@@ -16,10 +18,13 @@ from pathlib import Path
 
 import pytest
 
-NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOK_DIR = ROOT / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 BUDGET_S = float(os.environ.get("ESKF_NOTEBOOK_BUDGET_S", "60"))
 KERNEL_NAME = "eskf-notebook-test"
+# figures as PNG outputs (for the site's pages), never a window; ships with ipykernel
+INLINE_BACKEND = "module://matplotlib_inline.backend_inline"
 
 
 @pytest.fixture(scope="session")
@@ -33,7 +38,7 @@ def kernel_name(tmp_path_factory):
         "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
         "display_name": "eskf tests",
         "language": "python",
-        "env": {"MPLBACKEND": "Agg"},
+        "env": {"MPLBACKEND": INLINE_BACKEND},
     }
     (spec_dir / "kernel.json").write_text(json.dumps(spec), encoding="utf-8")
     old = os.environ.get("JUPYTER_PATH")
@@ -73,7 +78,13 @@ def _execute(path, kernel_name):
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_executes(path, kernel_name):
-    _execute(path, kernel_name)
+    nb = _execute(path, kernel_name)
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import notebook_copies
+    finally:
+        sys.path.pop(0)
+    notebook_copies.save_executed(nb, path)  # the site's page of this notebook
 
 
 def test_real_data_notebook_without_data(kernel_name, monkeypatch, tmp_path):
