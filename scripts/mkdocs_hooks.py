@@ -79,7 +79,8 @@ def cli_reference() -> str:
         ]
 
         def walk(p: argparse.ArgumentParser):
-            parts.append(f"## `{p.prog}`\n\n```text\n{p.format_help().rstrip()}\n```\n")
+            anchor = "cli-" + p.prog.replace(" ", "-")  # not "eskf": that id is the package's API entry
+            parts.append(f"## `{p.prog}` {{ #{anchor} }}\n\n```text\n{p.format_help().rstrip()}\n```\n")
             for action in p._actions:
                 if isinstance(action, argparse._SubParsersAction):
                     for sub in dict.fromkeys(action.choices.values()):  # aliases once

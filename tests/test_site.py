@@ -49,6 +49,8 @@ def test_api_pages_hold_the_docstrings(site):
     assert "doc-signature" in engine and "Parameters" in engine  # numpy sections rendered
     filt = _page(site, "api/filter")
     assert 'id="eskf.filter.Filter"' in filt and 'id="eskf.msckf"' in filt
+    # Sphinx roles became links (scripts/griffe_sphinx_roles.py), none is left as raw text
+    assert 'class="autorefs autorefs-internal"' in engine and ":func:`" not in engine + filt
 
 
 def test_cli_reference_is_the_real_help(site):
