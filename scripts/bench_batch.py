@@ -88,7 +88,8 @@ def bench_kernel(repeats: int) -> None:
 def bench_cli(n_rec: int = 8, duration: float = 120.0) -> None:
     from distributed import Client, LocalCluster
 
-    from eskf import cli, cli_batch
+    from eskf import cli
+    from eskf.cli import batch as cli_batch
 
     cfg = ROOT / "configs" / "sim_figure8.yaml"
     with tempfile.TemporaryDirectory() as tmp:

@@ -127,7 +127,8 @@ def test_manifest_keys_cover_every_propagate_option():
     """Each option of `eskf propagate` is a manifest key (or set by eskf batch itself)."""
     import argparse
 
-    from eskf import cli, cli_batch
+    from eskf import cli
+    from eskf.cli import batch as cli_batch
 
     sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     dests = {a.dest for a in sub.choices["propagate"]._actions if a.dest not in ("help", "func", "_parser")}

@@ -102,7 +102,7 @@ def test_progress_bar_redraws_and_stays_off_without_a_terminal():
 def test_cli_progress_moves_during_a_long_propagation(tmp_path, monkeypatch):
     """Several blocks and no --to: the bar follows the propagated time, not the reader, which runs
     ahead (it sat at 100 % from the first blocks)."""
-    monkeypatch.setattr(cli, "_BLOCK", 500)  # 6001 samples: 12 blocks
+    monkeypatch.setattr(cli.propagate, "_BLOCK", 500)  # 6001 samples: 12 blocks
     fracs = []
     orig = cli.ProgressBar.update
     monkeypatch.setattr(cli.ProgressBar, "update", lambda self, f: (fracs.append(f), orig(self, f))[1])
