@@ -117,3 +117,18 @@ def test_level_attitude_and_align_static_in_ecef():
     q, bg = align_static(static_segment(t, w, a), frame, p, ba=BA)
     np.testing.assert_allclose(quat_to_rot(q) @ f_G, quat_to_rot(q_level) @ f_G, atol=1e-6)
     np.testing.assert_allclose(bg, BG, atol=1e-9)
+
+
+def test_pose_motion_is_the_largest_turn_and_travel_from_the_first_pose():
+    """eskf.alignment.pose_motion (the --biases-from-static check of the pose file): a turn of
+    0.02 rad about z and a travel of 3 cm, read back from poses built independently."""
+    import numpy as np
+
+    from eskf.alignment import pose_motion
+
+    angles = np.array([0.0, 0.005, 0.02, 0.01])
+    q = np.stack([[0.0, 0.0, np.sin(a / 2), np.cos(a / 2)] for a in angles])
+    p = np.array([[1.0, 2.0, 3.0], [1.0, 2.01, 3.0], [1.0, 2.0, 3.03], [1.0, 2.0, 3.0]])
+    rot, travel = pose_motion(q, p)
+    assert abs(rot - 0.02) < 1e-12 and abs(travel - 0.03) < 1e-12
+    assert pose_motion(q[:1], p[:1]) == (0.0, 0.0)

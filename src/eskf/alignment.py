@@ -47,6 +47,7 @@ __all__ = [
     "level_attitude",
     "align_static",
     "estimate_biases",
+    "pose_motion",
 ]
 
 
@@ -303,3 +304,34 @@ def estimate_biases(
     var_att = (M**2) @ np.broadcast_to(np.asarray(sigma_theta, dtype=float) ** 2, (3,))
     var_ba = np.maximum(sa**2 / T, segment.accel_std**2 / n) + swa**2 * (T / 3.0 + dt) + var_att
     return BiasEstimate(bg, ba, np.sqrt(var_bg), np.sqrt(var_ba), segment)
+
+
+def pose_motion(q_IG, p_G) -> tuple[float, float]:
+    """How far a sequence of reference poses moves: the largest rotation and travel from the first.
+
+    What ``--biases-from-static`` checks of the pose file over a static segment (against
+    :data:`STATIC_MAX_ROTATION` and :data:`STATIC_MAX_TRAVEL`): the attitude it takes from those
+    poses separates the accelerometer bias from gravity only if they stand still.
+
+    Parameters
+    ----------
+    q_IG : array_like, shape (M, 4)
+        JPL attitudes ``[x, y, z, w]`` (unit).
+    p_G : array_like, shape (M, 3)
+        Positions [m] in {G}.
+
+    Returns
+    -------
+    rotation : float
+        ``max_k |log(q_k ⊗ q_0⁻¹)|`` [rad].
+    travel : float
+        ``max_k |p_k − p_0|`` [m].
+    """
+    from .quaternion import quat_inverse, quat_log, quat_multiply
+
+    q = np.asarray(q_IG, dtype=float).reshape(-1, 4)
+    p = np.asarray(p_G, dtype=float).reshape(-1, 3)
+    q0_inv = quat_inverse(q[0])
+    rotation = max(float(np.linalg.norm(quat_log(quat_multiply(qk, q0_inv)))) for qk in q)
+    travel = float(np.linalg.norm(p - p[0], axis=1).max())
+    return rotation, travel

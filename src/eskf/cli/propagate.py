@@ -103,12 +103,11 @@ def _biases_from_static(args, cfg, stream, time_unit, t0_ns: int):
         STATIC_MAX_ROTATION,
         STATIC_MAX_TRAVEL,
         estimate_biases,
+        pose_motion,
         static_segment,
     )
     from eskf.errors import InputError
     from eskf.io.initial_state import first_time_ns, interpolate_state, read_pose_or_state
-    from eskf.quaternion import quat_inverse, quat_log, quat_multiply
-
     secs = float(args.biases_from_static)
     first_ns = _first_sample_ns(stream)
     if args.static_from is not None:
@@ -134,8 +133,7 @@ def _biases_from_static(args, cfg, stream, time_unit, t0_ns: int):
                 file=args.init,
             )
         poses.append(interpolate_state(traj, int(t)))
-    rot = max(float(np.linalg.norm(quat_log(quat_multiply(p.q_IG, quat_inverse(poses[0].q_IG))))) for p in poses)
-    travel = max(float(np.linalg.norm(p.p_G - poses[0].p_G)) for p in poses)
+    rot, travel = pose_motion([p.q_IG for p in poses], [p.p_G for p in poses])
     if rot > STATIC_MAX_ROTATION or travel > STATIC_MAX_TRAVEL:
         raise InputError(
             f"--biases-from-static: the segment {seg.where} moves: the poses of {args.init} turn by "
@@ -258,22 +256,30 @@ def cmd_propagate(args) -> int:
 
 
 def _cmd_propagate(args) -> int:
-    from contextlib import closing, suppress
-
-    import numpy as np
-
-    from eskf.config import load_config
-    from eskf.errors import ConfigError, InputError
-    from eskf.io._atomic import AtomicOutputs, check_outputs_distinct
-    from eskf.io._background import BackgroundCalls, prefetch
-    from eskf.io._text import summarize_junk
-    from eskf.io.pipeline import fraction_from_marks, propagate_stream
-    from eskf.io.validate import StreamCounters, validate_chunks
-    from eskf.io.writers import CovarianceWriter, TrajectoryWriter
-
+    """``eskf propagate`` step by step; each step is one of the functions below."""
     _import_numba_without_blas_probe()
-    if args.init and args.init_static is not None:
-        raise _UsageError("--init and --init-static are mutually exclusive")
+    rerun_mod = _check_options(args)
+    _check_files(args)
+    cfg, prop = _load_config(args)
+    stream, fmt, time_unit = _open_stream(args.imu_file, cfg, args, strict=True)
+    t0_ns, t1_ns, first_ns = _time_span(args, stream)
+    state0, init_src, truth, bias_est = _initial_state(args, cfg, stream, t0_ns, time_unit)
+    truth, truth_is_init = _summary_truth(args, truth, rerun_mod is not None, t1_ns)
+    P0 = _initial_covariance(cfg, bias_est, args.quiet)
+    at_ns = _read_times(args.at) if args.at else None
+    run = _propagate_to_outputs(args, cfg, prop, stream, time_unit, state0, P0, (t0_ns, t1_ns, first_ns),
+                                at_ns, truth, rerun_mod)  # fmt: skip
+    if getattr(args, "summary_sink", None) is not None:  # eskf batch (eskf.cli.batch) collects the summary
+        args.summary_sink(run.summary)
+    if not args.quiet:
+        print("\n".join(_summary_lines(args, fmt, stream, init_src, run, truth, truth_is_init)), file=sys.stderr)
+    return 0
+
+
+def _check_options(args):
+    """Combinations argparse cannot express (exit 2); the rerun adapter module if one is asked for."""
+    from eskf.errors import InputError
+
     if args.biases_from_static is not None and not args.init:
         raise _UsageError(
             "--biases-from-static needs --init: the pose file's attitude over the static segment separates "
@@ -284,14 +290,19 @@ def _cmd_propagate(args) -> int:
     if args.every < 1:
         raise _UsageError("--every: expected a positive integer")
     if args.spawn is False and args.rrd is None:
-        rerun_mod = None
-    else:
-        import importlib
+        return None
+    import importlib
 
-        try:
-            rerun_mod = importlib.import_module("eskf.viz.rerun_logger")
-        except ImportError as exc:
-            raise InputError(f"--rrd/--spawn need eskf.viz.rerun_logger and rerun-sdk ({exc})") from None
+    try:
+        return importlib.import_module("eskf.viz.rerun_logger")
+    except ImportError as exc:
+        raise InputError(f"--rrd/--spawn need eskf.viz.rerun_logger and rerun-sdk ({exc})") from None
+
+
+def _check_files(args) -> None:
+    """Outputs distinct from the inputs (and from each other); every input exists."""
+    from eskf.errors import InputError
+    from eskf.io._atomic import check_outputs_distinct
 
     inputs = [args.imu_file, args.config, args.init, args.at, args.truth]
     check_outputs_distinct([args.out, args.covariance, args.rrd], inputs)
@@ -299,12 +310,22 @@ def _cmd_propagate(args) -> int:
         if p is not None and not os.path.exists(p):
             raise InputError("file not found", file=p)
 
+
+def _load_config(args):
+    """The configuration and its propagator (a value the core rejects is a configuration error)."""
+    from eskf.config import load_config
+    from eskf.errors import ConfigError
+
     cfg = load_config(args.config)
     try:
-        prop = cfg.propagator()
+        return cfg, cfg.propagator()
     except ValueError as exc:
         raise ConfigError("<config>", str(exc), file=args.config) from None
-    stream, fmt, time_unit = _open_stream(args.imu_file, cfg, args, strict=True)
+
+
+def _time_span(args, stream) -> tuple[int, int | None, int]:
+    """``(t0_ns, t1_ns or None, first sample ns)`` from ``--from``/``--to``, the init file, the stream."""
+    from eskf.errors import InputError
 
     first_ns = None
     if args.t_from is not None:
@@ -319,9 +340,7 @@ def _cmd_propagate(args) -> int:
         t0_ns = first_ns = _first_sample_ns(stream)
     t1_ns = _parse_time_arg(args.to, t0_ns, "--to") if args.to is not None else None
     if t1_ns is not None and t1_ns <= t0_ns:
-        raise _UsageError(
-            f"--to {_format_seconds(t1_ns)} s is not after the start {_format_seconds(t0_ns)} s"
-        )
+        raise _UsageError(f"--to {_format_seconds(t1_ns)} s is not after the start {_format_seconds(t0_ns)} s")
     if first_ns is None:
         first_ns = _first_sample_ns(stream)
     if t0_ns < first_ns:
@@ -330,36 +349,112 @@ def _cmd_propagate(args) -> int:
             f"({_format_seconds(first_ns)} s); expected a start inside the stream",
             file=stream.path,
         )
+    return t0_ns, t1_ns, first_ns
 
-    state0, init_src, truth, bias_est = _initial_state(args, cfg, stream, t0_ns, time_unit)
-    truth_is_init = truth is not None  # a window of the --init file around t0
+
+def _summary_truth(args, init_window, recording: bool, t1_ns):
+    """The truth of the summary and the recording, and whether it is a window of ``--init``.
+
+    ``--truth`` wins; else the ``--init`` file is the truth: the whole file for a recording, for
+    the summary only its rows around the end of the run (streamed, bounded memory), read now so
+    that the run knows where the truth ends. ``init_window``: the rows around t0 already read.
+    """
+    from eskf.io.initial_state import read_pose_or_state
+
     if args.truth:
-        from eskf.io.initial_state import read_pose_or_state
+        return read_pose_or_state(args.truth), False
+    if init_window is None:
+        return None, False
+    if recording:
+        return read_pose_or_state(args.init), False
+    if not args.quiet:
+        return read_pose_or_state(args.init, near_ns=t1_ns if t1_ns is not None else _END_OF_FILE), True
+    return init_window, True
 
-        truth = read_pose_or_state(args.truth)
-        truth_is_init = False
-    elif truth_is_init and rerun_mod is not None:
-        from eskf.io.initial_state import read_pose_or_state
 
-        truth = read_pose_or_state(args.init)  # the whole file, for the recording
-        truth_is_init = False
-    elif truth_is_init and not args.quiet:
-        from eskf.io.initial_state import read_pose_or_state
+def _initial_covariance(cfg, bias_est, quiet: bool):
+    """P₀ of the configuration; the σ of biases estimated from a static segment replace its own."""
+    import numpy as np
 
-        # the --init file is also the truth of the summary: its rows around the end of the run
-        # (streamed, bounded memory), read now so that the run knows where the truth ends
-        truth = read_pose_or_state(args.init, near_ns=t1_ns if t1_ns is not None else _END_OF_FILE)
     P0 = cfg.initial_covariance()
-    if bias_est is not None:  # the estimates' σ replace the configured bias σ
+    if bias_est is not None:
         P0[3:6, 3:6] = np.diag(bias_est.bg_sigma**2)
         P0[9:12, 9:12] = np.diag(bias_est.ba_sigma**2)
-        if not args.quiet:
+        if not quiet:
             print(f"eskf: biases from static segment: {bias_est.describe()}", file=sys.stderr)
-    at_ns = _read_times(args.at) if args.at else None
+    return P0
 
-    quiet = args.quiet
 
-    bar = ProgressBar(enabled=not quiet)
+class _Run:
+    """What the summary needs of a finished run."""
+
+    def __init__(self, summary, n_rows: int, counters, in_truth) -> None:
+        self.summary, self.n_rows, self.counters, self.in_truth = summary, n_rows, counters, in_truth
+
+
+def _open_recording(rerun_mod, args, outs, truth, t0_ns):
+    """The rerun logger of ``--rrd``/``--spawn`` (or None), the truth as its dict, its pose feeder.
+
+    The recording is written while propagating, block by block (bounded memory; rerun's writer
+    threads run alongside the propagation).
+    """
+    if rerun_mod is None:
+        return None, None, None
+    tr = _truth_for_recording(truth)
+    rr_log = rerun_mod.RerunLogger(
+        path=str(outs.path(args.rrd)) if args.rrd else None,
+        spawn=args.spawn,
+        blueprint=rerun_mod.make_blueprint(with_truth=tr is not None, with_velocity_error=tr is not None and "v_G" in tr),
+        geometry_rate_hz=_RRD_GEOMETRY_HZ,
+    )
+    truth_poses = _TruthPoses(rr_log, tr, t0_ns) if tr is not None else None  # over the propagated span only
+    return rr_log, tr, truth_poses
+
+
+def _validated_chunks(stream, cfg, time_unit, counters, marks: list):
+    """The stream's chunks, checked (eskf.io.validate); ``marks`` collects ``(time of a chunk's
+    last sample, reader's fraction of the file after it)``: the progress bar's position without
+    ``--to`` (the reader runs ahead of the propagation)."""
+    from eskf.io.validate import validate_chunks
+
+    def marked(chunks):
+        for ch in chunks:
+            if len(ch):
+                marks.append((int(ch.t_ns[-1]), float(stream.progress)))
+            yield ch
+
+    return validate_chunks(
+        marked(stream.chunks(_BLOCK)),
+        stream.path,
+        duplicates=cfg.propagation.duplicates,
+        gap_threshold_s=cfg.gap_threshold_s(),
+        gap_policy=cfg.propagation.gap_policy,
+        time_unit=time_unit,
+        counters=counters,
+        max_gyro=cfg.input.max_gyro,
+        max_accel=cfg.input.max_accel,
+    )
+
+
+def _propagate_to_outputs(args, cfg, prop, stream, time_unit, state0, P0, span, at_ns, truth, rerun_mod) -> _Run:
+    """Propagate the stream and write every output atomically (all or nothing).
+
+    Reading and parsing (ahead) and formatting and writing (behind) run in two worker threads,
+    overlapping with the propagation (compiled code on all three releases the GIL); order, errors
+    (file and line) and bounded memory are kept (eskf.io._background). BLAS: the propagator
+    limits it to one thread around the numpy reference loop; the compiled paths use none.
+    """
+    from contextlib import closing, suppress
+
+    from eskf.errors import InputError
+    from eskf.io._atomic import AtomicOutputs
+    from eskf.io._background import BackgroundCalls, prefetch
+    from eskf.io.pipeline import fraction_from_marks, propagate_stream
+    from eskf.io.validate import StreamCounters
+    from eskf.io.writers import CovarianceWriter, TrajectoryWriter
+
+    t0_ns, t1_ns, first_ns = span
+    bar = ProgressBar(enabled=not args.quiet)
     counters = StreamCounters()
     # the last output row inside the truth's span: the final error when the run outlasts the truth
     in_truth = _LastRowInTruth(truth) if truth is not None and truth.p_G is not None else None
@@ -369,21 +464,7 @@ def _cmd_propagate(args) -> int:
         cov = CovarianceWriter(outs.path(args.covariance), kind=args.covariance_kind) if args.covariance else None
         rr_log = None
         try:
-            tr = truth_poses = None
-            if rerun_mod is not None:
-                # the recording is written while propagating, block by block (bounded memory; rerun's
-                # writer threads run alongside the propagation)
-                tr = _truth_for_recording(truth)
-                rr_log = rerun_mod.RerunLogger(
-                    path=str(outs.path(args.rrd)) if args.rrd else None,
-                    spawn=args.spawn,
-                    blueprint=rerun_mod.make_blueprint(
-                        with_truth=tr is not None, with_velocity_error=tr is not None and "v_G" in tr
-                    ),
-                    geometry_rate_hz=_RRD_GEOMETRY_HZ,
-                )
-                if tr is not None:  # the truth's poses over the propagated span only
-                    truth_poses = _TruthPoses(rr_log, tr, t0_ns)
+            rr_log, tr, truth_poses = _open_recording(rerun_mod, args, outs, truth, t0_ns)
 
             def write_batch(batch):
                 if in_truth is not None:
@@ -398,39 +479,12 @@ def _cmd_propagate(args) -> int:
                         truth_poses.upto(batch.t_ns[-1])
                         rr_log.log_errors(batch.t_ns, batch.q_IG, batch.p_G, batch.v_G, batch.P_diag, tr)
 
-            def on_output(batch):
-                writes.submit(batch)  # the batch's arrays are not reused by the pipeline
-
-            # (time of a chunk's last sample, reader's fraction of the file after it): the bar's
-            # position without --to (the reader runs ahead of the propagation)
             marks: list = []
-
-            def marked(chunks):
-                for ch in chunks:
-                    if len(ch):
-                        marks.append((int(ch.t_ns[-1]), float(stream.progress)))
-                    yield ch
-
-            chunks = validate_chunks(
-                marked(stream.chunks(_BLOCK)),
-                stream.path,
-                duplicates=cfg.propagation.duplicates,
-                gap_threshold_s=cfg.gap_threshold_s(),
-                gap_policy=cfg.propagation.gap_policy,
-                time_unit=time_unit,
-                counters=counters,
-                max_gyro=cfg.input.max_gyro,
-                max_accel=cfg.input.max_accel,
-            )
+            chunks = _validated_chunks(stream, cfg, time_unit, counters, marks)
             if args.covariance and args.covariance_kind == "full":
                 covariance = "full"
             else:  # the position blocks for the recording's rotated 3σ ellipsoids
                 covariance = "pp" if rr_log is not None else "diag"
-            # reading and parsing (ahead) and formatting and writing (behind) run in two worker
-            # threads, overlapping with the propagation (compiled code on all three releases the GIL);
-            # order, errors (file and line) and bounded memory are kept (eskf.io._background)
-            # (BLAS: the propagator limits it to one thread around the numpy reference loop; the
-            # compiled paths use none)
             _collector_after_startup()
             with (
                 closing(prefetch(chunks, depth=2)) as chunks_ahead,
@@ -446,7 +500,7 @@ def _cmd_propagate(args) -> int:
                     every=args.every,
                     at_ns=at_ns,
                     covariance=covariance,
-                    on_output=on_output,
+                    on_output=writes.submit,  # the batch's arrays are not reused by the pipeline
                     progress=bar.update,
                     fraction_at=fraction_from_marks(marks, t0_ns, first_ns),
                     block=_BLOCK,
@@ -469,59 +523,65 @@ def _cmd_propagate(args) -> int:
                 with suppress(Exception):  # the original error is the one to report
                     rr_log.close()  # stop rerun's writer; AtomicOutputs removes the partial file
             raise
+    return _Run(summ, writer.n_rows, counters, in_truth)
 
-    if getattr(args, "summary_sink", None) is not None:  # eskf batch (eskf.cli.batch) collects the summary
-        args.summary_sink(summ)
-    if not quiet:
-        P = summ.final_P
-        sig_p = np.sqrt(np.maximum(np.diag(P)[12:15], 0))
-        sig_th = np.degrees(np.sqrt(np.maximum(np.diag(P)[0:3], 0)))
-        skipped = summ.n_before + summ.n_after + counters.n_duplicates_dropped + counters.n_conflicts
-        if summ.n_after:
-            # reading stops at the end time: what follows in the file is neither counted nor checked
-            after = f"after end: reading stopped at the end time, {summ.n_after} read past it"
-            junk = "the rest of the file (and any trailing junk) not read"
-        else:
-            after = "after end 0"
-            junk = summarize_junk(stream.junk)
-        lines = [
-            f"eskf: {fmt} stream {stream.path}; initial state from {init_src}",
-            f"eskf: wrote {writer.n_rows} {args.format} rows to {args.out}"
-            + (f" and covariances to {args.covariance}" if args.covariance else "")
-            + (f" and {args.rrd}" if args.rrd else ""),
-            f"eskf: samples used {summ.n_used}, skipped {skipped} (before start {summ.n_before}, "
-            f"{after}, duplicates {counters.n_duplicates_dropped}"
-            + (
-                f", conflicts {counters.n_conflicts} (same stamp, different values; first at line "
-                f"{counters.first_conflict_line}, the earlier sample kept)"
-                if counters.n_conflicts
-                else ""
-            )
-            + "); "
-            f"{junk}; gaps {counters.n_gaps + summ.n_gaps}",
-            f"eskf: span {_format_seconds(summ.t0_ns)} .. {_format_seconds(summ.t_end_ns)} s "
-            f"({(summ.t_end_ns - summ.t0_ns) * 1e-9:.3f} s)",
-            f"eskf: final 1-sigma position [{', '.join(f'{x:.4g}' for x in sig_p)}] m, "
-            f"attitude [{', '.join(f'{x:.4g}' for x in sig_th)}] deg",
-        ]
-        if truth is not None and truth.p_G is not None and args.init_static is not None:
-            lines.append(
-                "eskf: final position error vs truth not computed: --init-static starts at p = 0 with "
-                "yaw 0, not in the truth's frame"
-            )
-        elif truth is not None and truth.p_G is not None:
-            reread = None
-            if truth_is_init:  # a window of the --init file: read the rows around another time
 
-                def reread(t_ns):
-                    from eskf.io.initial_state import read_pose_or_state
+def _summary_lines(args, fmt, stream, init_src, run: _Run, truth, truth_is_init) -> list[str]:
+    """The summary on stderr: inputs, outputs, samples, span, final σ, error against the truth."""
+    import numpy as np
 
-                    return read_pose_or_state(args.init, near_ns=t_ns)
+    from eskf.io._text import summarize_junk
 
-            lines.append(_final_error_line(truth, summ, in_truth, reread))
-        lines.append(f"eskf: wall time {summ.wall_s:.2f} s")
-        print("\n".join(lines), file=sys.stderr)
-    return 0
+    summ, counters = run.summary, run.counters
+    P = summ.final_P
+    sig_p = np.sqrt(np.maximum(np.diag(P)[12:15], 0))
+    sig_th = np.degrees(np.sqrt(np.maximum(np.diag(P)[0:3], 0)))
+    skipped = summ.n_before + summ.n_after + counters.n_duplicates_dropped + counters.n_conflicts
+    if summ.n_after:
+        # reading stops at the end time: what follows in the file is neither counted nor checked
+        after = f"after end: reading stopped at the end time, {summ.n_after} read past it"
+        junk = "the rest of the file (and any trailing junk) not read"
+    else:
+        after = "after end 0"
+        junk = summarize_junk(stream.junk)
+    lines = [
+        f"eskf: {fmt} stream {stream.path}; initial state from {init_src}",
+        f"eskf: wrote {run.n_rows} {args.format} rows to {args.out}"
+        + (f" and covariances to {args.covariance}" if args.covariance else "")
+        + (f" and {args.rrd}" if args.rrd else ""),
+        f"eskf: samples used {summ.n_used}, skipped {skipped} (before start {summ.n_before}, "
+        f"{after}, duplicates {counters.n_duplicates_dropped}"
+        + (
+            f", conflicts {counters.n_conflicts} (same stamp, different values; first at line "
+            f"{counters.first_conflict_line}, the earlier sample kept)"
+            if counters.n_conflicts
+            else ""
+        )
+        + "); "
+        f"{junk}; gaps {counters.n_gaps + summ.n_gaps}",
+        f"eskf: span {_format_seconds(summ.t0_ns)} .. {_format_seconds(summ.t_end_ns)} s "
+        f"({(summ.t_end_ns - summ.t0_ns) * 1e-9:.3f} s)",
+        f"eskf: final 1-sigma position [{', '.join(f'{x:.4g}' for x in sig_p)}] m, "
+        f"attitude [{', '.join(f'{x:.4g}' for x in sig_th)}] deg",
+    ]
+    if truth is not None and truth.p_G is not None and args.init_static is not None:
+        lines.append(
+            "eskf: final position error vs truth not computed: --init-static starts at p = 0 with "
+            "yaw 0, not in the truth's frame"
+        )
+    elif truth is not None and truth.p_G is not None:
+        reread = None
+        if truth_is_init:  # a window of the --init file: read the rows around another time
+
+            def reread(t_ns):
+                from eskf.io.initial_state import read_pose_or_state
+
+                return read_pose_or_state(args.init, near_ns=t_ns)
+
+        lines.append(_final_error_line(truth, summ, run.in_truth, reread))
+    lines.append(f"eskf: wall time {summ.wall_s:.2f} s")
+    return lines
+
 
 _RRD_GEOMETRY_HZ = 5.0  # path points and 3σ ellipsoids of --rrd/--spawn per second of IMU time
 
