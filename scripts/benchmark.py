@@ -41,6 +41,7 @@ import numpy as np
 
 import eskf
 from eskf import FigureEightTrajectory, ImuNoise, LocalFrame, Propagator, simulate_imu
+from eskf.quaternion import quat_exp as _quat_exp
 from eskf.quaternion import quat_inverse, quat_log, quat_multiply, quat_to_rot, skew
 
 # the shared data folder beside the project (../shared/data), as the tests locate it
@@ -137,7 +138,7 @@ def naive_run(s0, P0, t, w, a, Qc):
             acc = C.T @ a[k] + g
             p = p + v * dt + 0.5 * acc * dt * dt
             v = v + acc * dt
-            q = quat_multiply(eskf.quat_exp(w[k] * dt), q)
+            q = quat_multiply(_quat_exp(w[k] * dt), q)
             q = q / np.linalg.norm(q)
     return q, v, p, P
 

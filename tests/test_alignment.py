@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eskf import ImuNoise, InputError, LocalFrame, quat_exp, quat_multiply, quat_to_rot
+from eskf import ImuNoise, InputError, LocalFrame
 from eskf.alignment import (
     align_static,
     estimate_biases,
@@ -19,6 +19,7 @@ from eskf.alignment import (
 )
 from eskf.earth import geodetic_to_ecef
 from eskf.frames import EcefFrame
+from eskf.quaternion import quat_exp, quat_multiply, quat_to_rot
 
 NOISE = ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3)
 RATE = 200.0

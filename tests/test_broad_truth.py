@@ -11,19 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eskf import (
-    ImuNoise,
-    InputError,
-    LocalFrame,
-    NominalState,
-    Propagator,
-    quat_inverse,
-    quat_log,
-    quat_multiply,
-)
+from eskf import ImuNoise, InputError, LocalFrame, NominalState, Propagator
 from eskf.alignment import estimate_biases, static_segment
 from eskf.cli import main
-from eskf.quaternion import quat_to_rot
+from eskf.quaternion import quat_inverse, quat_log, quat_multiply, quat_to_rot
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"

@@ -19,16 +19,12 @@ from eskf import (
     Propagator,
     TimestampError,
     augment_clone,
-    clone_slice,
-    quat_exp,
-    quat_inverse,
-    quat_log,
-    quat_multiply,
-    quat_normalize,
     simulate_imu,
 )
 from eskf.filter import Filter
 from eskf.hooks import PoseUpdate, RelativePoseUpdate, perturb_pose, relative_pose
+from eskf.quaternion import quat_exp, quat_inverse, quat_log, quat_multiply, quat_normalize
+from eskf.state import clone_slice
 from eskf.update import assemble_jacobian
 
 NOISE = ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3)

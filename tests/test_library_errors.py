@@ -29,10 +29,10 @@ from eskf import (
     Propagator,
     TimestampError,
     ZeroVelocityUpdate,
-    block_slice,
     ekf_update,
 )
 from eskf.filter import Filter
+from eskf.state import block_slice
 
 NOISE = ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3)
 P0 = np.diag(np.array([5e-3] * 3 + [1e-3] * 3 + [5e-2] * 3 + [2e-2] * 3 + [2e-2] * 3) ** 2)

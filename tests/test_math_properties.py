@@ -131,20 +131,20 @@ def test_slerp_endpoints_midpoint_and_constant_rate():
 
 
 def test_hamilton_xyzw_is_a_copy_with_the_same_numbers():
-    """quat_to_hamilton_xyzw returns the same four numbers (conventions §4) as a new, writable
+    """quat_to_hamilton returns the same four numbers (conventions §4) as a new, writable
     float array: writing to it leaves the state's read-only quaternion untouched."""
     x = NominalState(q=o.qnormalize(RNG.normal(size=4)))
-    h = Q.quat_to_hamilton_xyzw(x.q)
+    h = Q.quat_to_hamilton(x.q)
     np.testing.assert_array_equal(h, x.q)
     assert h.dtype == np.float64 and h.flags.writeable and not np.shares_memory(h, x.q)
     before = x.q.copy()
     h[:] = 0.0
     np.testing.assert_array_equal(x.q, before)
     src = np.array([0.0, 0.0, 0.6, 0.8])
-    out = Q.quat_to_hamilton_xyzw(src)
+    out = Q.quat_to_hamilton(src)
     src[0] = 1.0
     np.testing.assert_array_equal(out, [0.0, 0.0, 0.6, 0.8])
-    np.testing.assert_array_equal(Q.quat_to_hamilton_xyzw([0, 0, 0, 1]), [0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(Q.quat_to_hamilton([0, 0, 0, 1]), [0.0, 0.0, 0.0, 1.0])
 
 
 # ------------------------------------------------------------------------------ state ⊞ / ⊟
@@ -498,13 +498,13 @@ def test_exp_at_tiny_angles_is_the_closed_form_to_the_last_bit_and_warning_free(
 
 def test_conversions_return_float_arrays_and_batch():
     """Integer input comes back as float64; wxyz ↔ xyzw conversions work on stacks (N, 4)."""
-    assert Q.quat_to_hamilton_xyzw([0, 0, 0, 1]).dtype == np.float64
-    assert Q.quat_to_hamilton_wxyz([0, 0, 0, 1]).dtype == np.float64
-    np.testing.assert_array_equal(Q.quat_to_hamilton_wxyz([0, 0, 0, 1]), [1.0, 0.0, 0.0, 0.0])
+    assert Q.quat_to_hamilton([0, 0, 0, 1]).dtype == np.float64
+    assert Q.quat_to_hamilton([0, 0, 0, 1], scalar_first=True).dtype == np.float64
+    np.testing.assert_array_equal(Q.quat_to_hamilton([0, 0, 0, 1], scalar_first=True), [1.0, 0.0, 0.0, 0.0])
     qs = o.qnormalize(RNG.normal(size=(4, 4)))
-    wxyz = Q.quat_to_hamilton_wxyz(qs)
+    wxyz = Q.quat_to_hamilton(qs, scalar_first=True)
     np.testing.assert_array_equal(wxyz, qs[:, [3, 0, 1, 2]])
-    np.testing.assert_allclose(Q.quat_from_hamilton_wxyz(wxyz), qs, atol=1e-15)
+    np.testing.assert_allclose(Q.quat_from_hamilton(wxyz, scalar_first=True), qs, atol=1e-15)
 
 
 def test_covariance_and_measurement_inputs_are_float64():

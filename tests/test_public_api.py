@@ -1,5 +1,5 @@
-"""The public names of the top level of ``eskf`` that users rely on (the README's "Python API" section
-documents them; all are in ``eskf.__all__``)."""
+"""The public names of the top level of ``eskf`` that users rely on (docs/getting-started.md
+documents them; all are in ``eskf.__all__``), and the names that moved to their modules."""
 
 import importlib
 
@@ -8,20 +8,16 @@ import pytest
 import eskf
 
 PUBLIC_NAMES = [
-    # quaternion
-    "skew", "quat_multiply", "quat_inverse", "quat_normalize", "quat_to_rot", "rot_to_quat", "quat_exp",
-    "quat_log", "omega_matrix", "xi_matrix", "quat_left_matrix", "quat_right_matrix", "quat_from_hamilton_xyzw",
-    "quat_to_hamilton_xyzw", "quat_from_hamilton_wxyz", "quat_to_hamilton_wxyz", "quat_to_scipy",
-    "quat_from_scipy",
-    # state, noise, frames, gravity
-    "IMU_DIM", "CLONE_DIM", "NOISE_DIM", "clone_slice", "NominalState", "ClonePose", "ImuNoise",
-    "LocalFrame", "EcefFrame", "InertialFrame", "ConstantGravity", "Wgs84Gravitation",
-    # discretize, propagator, clones, update
-    "discretize", "Propagator", "PropagationResult", "augment_clone", "remove_clone", "Measurement",
-    "UpdateHook", "ekf_update", "ZeroVelocityUpdate", "PositionUpdate",
+    # state, noise, frames
+    "NominalState", "ClonePose", "ImuNoise", "LocalFrame", "EcefFrame", "InertialFrame",
+    # discretize, propagator, batch, clones, update, hooks, filter
+    "discretize", "Propagator", "PropagationResult", "propagate_batch", "StateBatch", "augment_clone",
+    "remove_clone", "Measurement", "UpdateHook", "UpdateResult", "ekf_update", "ZeroVelocityUpdate",
+    "PositionUpdate", "PoseUpdate", "RelativePoseUpdate", "Filter",
     # simulate, errors
     "StaticTrajectory", "ConstantRotationTrajectory", "CircleTrajectory", "FigureEightTrajectory",
-    "simulate_imu", "EskfError", "InputError", "ConfigError", "TimestampError", "CoverageError",
+    "EcefTrajectory", "simulate_imu", "EskfError", "InputError", "ConfigError", "TimestampError",
+    "CoverageError",
 ]
 
 
@@ -70,3 +66,47 @@ def test_state_boxplus_boxminus_match_oracle():
     np.testing.assert_allclose(o.rotmat(y.q), o.rotmat(o.qmul(o.qexp(dx[:3]), x.q)), atol=1e-14)
     np.testing.assert_allclose(y.boxminus(x), dx, atol=1e-13)
     np.testing.assert_allclose(x.to_vector(), np.r_[x.q, x.bg, x.v, x.ba, x.p], atol=0)
+
+
+def test_all_is_small_and_resolves():
+    """Issue 20: the top level is the types and entry points (was 84 names); every one resolves."""
+    assert len(eskf.__all__) == len(set(eskf.__all__)) <= 45
+    for name in eskf.__all__:
+        assert getattr(eskf, name) is not None, name
+    assert set(PUBLIC_NAMES) <= set(eskf.__all__)
+
+
+@pytest.mark.parametrize("name", sorted(eskf._MOVED))
+def test_moved_top_level_names_warn_and_resolve(name):
+    """A name that left the top level still resolves, to the object of its module, with a
+    DeprecationWarning that names the replacement; it is not in ``__all__`` any more."""
+    module, attr, use = eskf._MOVED[name]
+    with pytest.warns(DeprecationWarning, match=rf"eskf\.{name} is deprecated at the top level.*use {use.split('(')[0]}"):
+        obj = getattr(eskf, name)
+    assert obj is getattr(importlib.import_module(f"eskf.{module}"), attr)
+    assert name not in eskf.__all__
+
+
+def test_from_import_of_a_moved_name_warns():
+    with pytest.warns(DeprecationWarning, match="use eskf.state.P"):
+        from eskf import P_BLOCK
+    assert P_BLOCK == slice(12, 15)
+
+
+def test_old_hamilton_converters_warn_and_agree_with_the_keyword():
+    """quat_{from,to}_hamilton_{xyzw,wxyz} -> quat_{from,to}_hamilton(q, scalar_first=...)."""
+    import numpy as np
+
+    from eskf import quaternion as Q
+
+    q = Q.quat_normalize(np.array([0.3, -0.2, 0.5, 0.8]))
+    wxyz = np.r_[q[3], q[:3]]
+    cases = [
+        ("quat_to_hamilton_xyzw", q, q),
+        ("quat_from_hamilton_xyzw", q, q),
+        ("quat_to_hamilton_wxyz", q, wxyz),
+        ("quat_from_hamilton_wxyz", wxyz, q),
+    ]
+    for old, arg, expected in cases:
+        with pytest.warns(DeprecationWarning, match=rf"{old} is deprecated.*quat_(from|to)_hamilton\(q"):
+            np.testing.assert_allclose(getattr(Q, old)(arg), expected, atol=1e-15)

@@ -158,10 +158,10 @@ def test_hamilton_and_scipy_conversions():
     """JPL q_IG read as Hamilton xyzw is R_GI: scipy matrix = C(q)ᵀ; wxyz reorders; round trips."""
     for q in QS[:10]:
         np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), o.rotmat(q).T, atol=TOL)
-        np.testing.assert_allclose(Q.quat_to_hamilton_xyzw(q), q, atol=0)
-        np.testing.assert_allclose(Q.quat_from_hamilton_xyzw(q), q, atol=TOL)
-        np.testing.assert_allclose(Q.quat_to_hamilton_wxyz(q), np.r_[q[3], q[:3]], atol=0)
-        np.testing.assert_allclose(Q.quat_from_hamilton_wxyz(np.r_[q[3], q[:3]]), q, atol=TOL)
+        np.testing.assert_allclose(Q.quat_to_hamilton(q), q, atol=0)
+        np.testing.assert_allclose(Q.quat_from_hamilton(q), q, atol=TOL)
+        np.testing.assert_allclose(Q.quat_to_hamilton(q, scalar_first=True), np.r_[q[3], q[:3]], atol=0)
+        np.testing.assert_allclose(Q.quat_from_hamilton(np.r_[q[3], q[:3]], scalar_first=True), q, atol=TOL)
         R = Q.quat_to_scipy(q)
         np.testing.assert_allclose(R.as_matrix(), o.rotmat(q).T, atol=TOL)
         x_I = RNG.normal(size=3)

@@ -38,10 +38,8 @@ __all__ = [
     "xi_matrix",
     "quat_left_matrix",
     "quat_right_matrix",
-    "quat_from_hamilton_xyzw",
-    "quat_to_hamilton_xyzw",
-    "quat_from_hamilton_wxyz",
-    "quat_to_hamilton_wxyz",
+    "quat_from_hamilton",
+    "quat_to_hamilton",
     "quat_to_scipy",
     "quat_from_scipy",
     "quat_slerp",
@@ -267,29 +265,85 @@ def quat_right_matrix(p) -> np.ndarray:
     return out
 
 
-def quat_from_hamilton_xyzw(q_GI_xyzw) -> np.ndarray:
-    """JPL ``q_IG`` from a Hamilton body-to-world quaternion ``q_GI`` stored ``[x, y, z, w]``.
+def quat_from_hamilton(q_GI, *, scalar_first: bool = False) -> np.ndarray:
+    """JPL ``q_IG`` from a Hamilton body-to-world quaternion ``q_GI``.
 
-    The numbers are the same (conventions.md §4); only the sign is made canonical.
+    The four numbers are the same rotation (conventions.md §4), so only the storage order changes
+    and the sign is made canonical. As ``scipy.spatial.transform.Rotation.from_quat`` does, the
+    order is ``[x, y, z, w]`` unless ``scalar_first`` (``[w, x, y, z]``: EuRoC, Eigen's
+    constructor).
+
+    Parameters
+    ----------
+    q_GI : array_like, shape (..., 4)
+        Hamilton body-to-world quaternion(s).
+    scalar_first : bool
+        Whether the input is stored ``[w, x, y, z]``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        JPL ``q_IG`` ``[x, y, z, w]``, unit, ``w >= 0``.
     """
-    return quat_normalize(np.asarray(q_GI_xyzw, dtype=float))
+    q = np.asarray(q_GI, dtype=float)
+    if scalar_first:
+        q = np.concatenate([q[..., 1:4], q[..., :1]], axis=-1)
+    return quat_normalize(q)
+
+
+def quat_to_hamilton(q_IG, *, scalar_first: bool = False) -> np.ndarray:
+    """Hamilton body-to-world quaternion (TUM, rerun, scipy; EuRoC with ``scalar_first``) of ``q_IG``.
+
+    The same four numbers (conventions.md §4) in a new array, ``[x, y, z, w]`` unless
+    ``scalar_first`` (``[w, x, y, z]``), as ``scipy.spatial.transform.Rotation.as_quat`` orders.
+
+    Parameters
+    ----------
+    q_IG : array_like, shape (..., 4)
+        JPL quaternion(s) ``[x, y, z, w]``.
+    scalar_first : bool
+        Whether to return ``[w, x, y, z]``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        float64, writable, never a view of the input.
+    """
+    q = np.asarray(q_IG, dtype=float)
+    if scalar_first:
+        return np.concatenate([q[..., 3:4], q[..., :3]], axis=-1)
+    return np.array(q, dtype=float, copy=True)
+
+
+def _deprecated(old: str, new: str):
+    import warnings
+
+    warnings.warn(f"eskf.quaternion.{old} is deprecated (removed in the next release): use {new}",
+                  DeprecationWarning, stacklevel=3)  # fmt: skip
+
+
+def quat_from_hamilton_xyzw(q_GI_xyzw) -> np.ndarray:
+    """Deprecated: :func:`quat_from_hamilton` (``scalar_first=False``)."""
+    _deprecated("quat_from_hamilton_xyzw", "quat_from_hamilton(q)")
+    return quat_from_hamilton(q_GI_xyzw)
 
 
 def quat_to_hamilton_xyzw(q_IG) -> np.ndarray:
-    """Hamilton body-to-world ``[x, y, z, w]`` (TUM, rerun, scipy) of a JPL ``q_IG``: same numbers."""
-    return np.array(q_IG, dtype=float, copy=True)
+    """Deprecated: :func:`quat_to_hamilton` (``scalar_first=False``)."""
+    _deprecated("quat_to_hamilton_xyzw", "quat_to_hamilton(q)")
+    return quat_to_hamilton(q_IG)
 
 
 def quat_from_hamilton_wxyz(q_GI_wxyz) -> np.ndarray:
-    """JPL ``q_IG`` from a Hamilton body-to-world quaternion stored ``[w, x, y, z]`` (EuRoC)."""
-    q = np.asarray(q_GI_wxyz, dtype=float)
-    return quat_normalize(np.concatenate([q[..., 1:4], q[..., :1]], axis=-1))
+    """Deprecated: :func:`quat_from_hamilton` with ``scalar_first=True``."""
+    _deprecated("quat_from_hamilton_wxyz", "quat_from_hamilton(q, scalar_first=True)")
+    return quat_from_hamilton(q_GI_wxyz, scalar_first=True)
 
 
 def quat_to_hamilton_wxyz(q_IG) -> np.ndarray:
-    """Hamilton body-to-world ``[w, x, y, z]`` (EuRoC, Eigen's constructor order) of a JPL ``q_IG``."""
-    q = np.asarray(q_IG, dtype=float)
-    return np.concatenate([q[..., 3:4], q[..., :3]], axis=-1)
+    """Deprecated: :func:`quat_to_hamilton` with ``scalar_first=True``."""
+    _deprecated("quat_to_hamilton_wxyz", "quat_to_hamilton(q, scalar_first=True)")
+    return quat_to_hamilton(q_IG, scalar_first=True)
 
 
 def quat_to_scipy(q_IG):
