@@ -330,10 +330,19 @@ def chunk_rows(path, entity) -> list[int]:
     ]
 
 
+def _set_chunk_rows(monkeypatch, n: int) -> None:
+    """The block size of the logger's row blocks and of its numpy passes (one constant, used by
+    the arrow builders and the geometry of eskf.viz)."""
+    from eskf.viz import _arrow, _geometry
+
+    monkeypatch.setattr(_arrow, "_CHUNK_ROWS", n)
+    monkeypatch.setattr(_geometry, "_CHUNK_ROWS", n)
+
+
 def test_log_trajectory_in_row_blocks(tmp_path, monkeypatch):
     # full-rate series go out in blocks of _CHUNK_ROWS rows (one chunk each); with blocks of 7,
     # 40 samples make 6 chunks per entity and the rows read back joined are the same
-    monkeypatch.setattr(rl, "_CHUNK_ROWS", 7)
+    _set_chunk_rows(monkeypatch, 7)
     d = make_run(n=40, seed=4)
     truth = {"t_ns": d["t_ns"], "q_IG": d["q"], "p_G": d["p"] + [0.0, 0.5, 0.0], "v_G": d["v"]}
     path = tmp_path / "blocks.rrd"
@@ -362,7 +371,7 @@ def test_log_trajectory_in_row_blocks(tmp_path, monkeypatch):
 
 def test_attitude_error_and_slerp_in_blocks(monkeypatch):
     # long inputs are processed in blocks of _CHUNK_ROWS: same results as scipy
-    monkeypatch.setattr(rl, "_CHUNK_ROWS", 7)
+    _set_chunk_rows(monkeypatch, 7)
     q_est = Rotation.random(40, random_state=11).as_quat()
     q_true = (Rotation.from_quat(q_est) * Rotation.from_rotvec(0.3 * np.ones((40, 3)))).as_quat()
     q_true[::3] *= -1.0  # the same rotations

@@ -1,7 +1,12 @@
 r"""Rerun adapter: log ESKF estimates (and an optional ground truth) to a rerun recording.
 
-This is the only module of :mod:`eskf` that imports ``rerun``; it does so lazily, inside the
-functions that need it, so ``import eskf`` (and ``import eskf.viz.rerun_logger``) never loads it.
+This is the only module of :mod:`eskf` that imports ``rerun`` (with its three private helpers);
+it does so lazily, inside the functions that need it, so ``import eskf`` (and
+``import eskf.viz.rerun_logger``) never loads it. The adapter is four modules: ``_layout``
+(entity paths, colours, the blueprint: :func:`make_blueprint`, :func:`plot_views`),
+``_geometry`` (what is shown, in numpy: :func:`covariance_ellipsoids`, decimation, attitude
+errors, truth interpolation), ``_arrow`` (arrow memory handed to rerun without copies) and this
+one (the logger and :func:`log_trajectory`), which re-exports the names of the other three.
 
 Two entry points share one implementation:
 
@@ -99,6 +104,7 @@ Error-state order (``conventions.md`` §5): ``[δθ (0:3), b_g (3:6), v (6:9), b
 p (12:15)]``; larger covariances (with clones after the IMU block) are cut to ``P[:15, :15]``.
 """
 
+
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -106,7 +112,77 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ArgumentError, ArgumentTypeError
+from ..errors import ArgumentError
+from ._arrow import (  # noqa: F401  (names of the single-module logger)
+    _CHUNK_ROWS,
+    _arrow_array,
+    _arrow_empty,
+    _ArrowBatch,
+    _band_columns,
+    _fixed_size_rows,
+    _owned_columns,
+    _prefix_strips_column,
+    _row_blocks,
+    _StripBuilder,
+    _time_column,
+    _TimeColumn,
+)
+from ._geometry import (  # noqa: F401  (names of the single-module logger)
+    _as_rows,
+    _as_t_ns,
+    _attitude_error,
+    _decimation_indices,
+    _error_rows,
+    _interpolate_truth,
+    _matrix_to_quat_xyzw,
+    _normalize,
+    _PoseDecimator,
+    _sigma,
+    _slerp,
+    _split_covariance,
+    covariance_ellipsoids,
+)
+from ._layout import (  # noqa: F401  (names of the single-module logger)
+    _AXES,
+    _AXIS_RGB,
+    _BA,
+    _BG,
+    _COV_RGB,
+    _ERROR_PLOTS,
+    _EST_RGB,
+    _FIELDS_SIGMA,
+    _FIELDS_VALUE,
+    _P,
+    _RAD2DEG,
+    _STATE_PLOTS,
+    _THETA,
+    _TRUTH_RGB,
+    _V,
+    DEFAULT_FULL_RATE_POSES,
+    DEFAULT_POSE_RATE_HZ,
+    ERROR_ARCHETYPE,
+    EST_COV,
+    EST_PATH,
+    EST_POSE,
+    PLOT_ACCEL_BIAS,
+    PLOT_ATTITUDE_SIGMA,
+    PLOT_ERR_ATTITUDE,
+    PLOT_ERR_POSITION,
+    PLOT_ERR_VELOCITY,
+    PLOT_ERROR,
+    PLOT_GYRO_BIAS,
+    PLOT_STATE,
+    PLOT_VELOCITY,
+    STATE_ARCHETYPE,
+    TIMELINE,
+    TRUTH_PATH,
+    TRUTH_POSE,
+    WORLD,
+    _rr,
+    _series_style,
+    make_blueprint,
+    plot_views,
+)
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     import rerun as rr_types
@@ -119,703 +195,6 @@ __all__ = [
     "plot_views",
     "covariance_ellipsoids",
 ]
-
-#: Name of the timeline (a duration timeline with exact nanoseconds).
-TIMELINE = "imu_time"
-
-#: Default rate [Hz, IMU time] of the pose transforms beyond the first
-#: :data:`DEFAULT_FULL_RATE_POSES` samples of a stream.
-DEFAULT_POSE_RATE_HZ = 30.0
-#: Default number of samples per stream logged with every pose (one minute at 200 Hz).
-DEFAULT_FULL_RATE_POSES = 12_000
-
-WORLD = "world"
-EST_POSE = "world/estimate/imu"
-EST_PATH = "world/estimate/path"
-EST_COV = "world/estimate/position_cov"
-TRUTH_POSE = "world/truth/imu"
-TRUTH_PATH = "world/truth/path"
-#: Entity of the state plots (one row per estimate) and its component archetype.
-PLOT_STATE = "plots/state"
-STATE_ARCHETYPE = "eskf.State"
-#: Entity of the error plots (one row per estimate inside the truth's span).
-PLOT_ERROR = "plots/error"
-ERROR_ARCHETYPE = "eskf.Error"
-#: Components (one float32 struct per row, fields :data:`_FIELDS_VALUE` or
-#: :data:`_FIELDS_SIGMA`) of :data:`PLOT_STATE` and :data:`PLOT_ERROR`.
-PLOT_VELOCITY = f"{STATE_ARCHETYPE}:velocity"
-PLOT_GYRO_BIAS = f"{STATE_ARCHETYPE}:gyro_bias"
-PLOT_ACCEL_BIAS = f"{STATE_ARCHETYPE}:accel_bias"
-PLOT_ATTITUDE_SIGMA = f"{STATE_ARCHETYPE}:attitude_sigma"
-PLOT_ERR_POSITION = f"{ERROR_ARCHETYPE}:position"
-PLOT_ERR_ATTITUDE = f"{ERROR_ARCHETYPE}:attitude"
-PLOT_ERR_VELOCITY = f"{ERROR_ARCHETYPE}:velocity"
-
-_THETA, _BG, _V, _BA, _P = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
-_RAD2DEG = 180.0 / np.pi
-_AXES = ("x", "y", "z")
-_AXIS_RGB = np.array([[220, 50, 47], [40, 160, 60], [38, 110, 220]], dtype=np.uint8)
-_EST_RGB = (255, 140, 0)
-_TRUTH_RGB = (60, 200, 90)
-_COV_RGB = (255, 140, 0, 160)
-
-#: The plots: (entity, component, view title, series label, has a value). A component with a
-#: value has the fields ``value_xyz, (value + 3σ)_xyz, (value - 3σ)_xyz`` (NaN bounds without a
-#: covariance), one without (the attitude σ) ``(+3σ)_xyz, (-3σ)_xyz``; one view each.
-_STATE_PLOTS = (
-    (PLOT_STATE, PLOT_VELOCITY, "velocity v_G [m/s] ±3σ", "v", True),
-    (PLOT_STATE, PLOT_ATTITUDE_SIGMA, "attitude ±3σ [deg]", "dtheta", False),
-    (PLOT_STATE, PLOT_GYRO_BIAS, "gyro bias b_g [rad/s] ±3σ", "bg", True),
-    (PLOT_STATE, PLOT_ACCEL_BIAS, "accel bias b_a [m/s²] ±3σ", "ba", True),
-)
-_ERROR_PLOTS = (
-    (PLOT_ERROR, PLOT_ERR_POSITION, "position error p - p̂ [m] ±3σ", "dp", True),
-    (PLOT_ERROR, PLOT_ERR_ATTITUDE, "attitude error δθ [deg] ±3σ", "dtheta", True),
-    (PLOT_ERROR, PLOT_ERR_VELOCITY, "velocity error v - v̂ [m/s] ±3σ", "dv", True),
-)
-
-
-def _rr() -> Any:
-    """Import ``rerun`` on first use (kept out of ``import eskf``)."""
-    import rerun
-
-    return rerun
-
-
-# --------------------------------------------------------------------------------------------
-# pure numpy helpers (no rerun)
-# --------------------------------------------------------------------------------------------
-
-
-def covariance_ellipsoids(P_pp, n_sigma: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
-    r"""n-σ ellipsoids of 3×3 position covariances.
-
-    With the eigen-decomposition :math:`P = V \operatorname{diag}(\lambda) V^\top` (``V`` made
-    right-handed, ``det V = +1``, by flipping its last column if needed), the ellipsoid has
-    half-sizes :math:`h = n_\sigma \sqrt{\lambda}` along its local axes and orientation ``V``,
-    so that :math:`P = R \operatorname{diag}((h / n_\sigma)^2) R^\top` with ``R`` the
-    rotation of the returned quaternion. Slightly negative eigenvalues (round-off) are clipped
-    to 0; covariances with non-finite entries give NaN half-sizes and the identity rotation.
-
-    Parameters
-    ----------
-    P_pp : array_like, shape (3, 3) or (M, 3, 3)
-        Position covariances [m²]; symmetrised before the decomposition.
-    n_sigma : float, optional
-        Scale of the ellipsoid in standard deviations (default 3).
-
-    Returns
-    -------
-    half_sizes : ndarray, shape (3,) or (M, 3)
-        Semi-axes [m], in ascending eigenvalue order.
-    quat_xyzw : ndarray, shape (4,) or (M, 4)
-        Hamilton quaternion (x, y, z, w) of ``V``: rotates the ellipsoid's local (axis-aligned)
-        frame into the world frame, as :class:`rerun.Ellipsoids3D` expects.
-    """
-    P = np.asarray(P_pp, dtype=float)
-    single = P.ndim == 2
-    if P.shape[-2:] != (3, 3) or P.ndim not in (2, 3):
-        raise ArgumentError(f"P_pp must have shape (3, 3) or (M, 3, 3), got {P.shape}")
-    P = P.reshape(-1, 3, 3)
-    P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    m = P.shape[0]
-    finite = np.isfinite(P).all(axis=(1, 2))
-    w = np.full((m, 3), np.nan)
-    V = np.tile(np.eye(3), (m, 1, 1))
-    if finite.any():
-        w[finite], V[finite] = np.linalg.eigh(P[finite])
-    flip = np.linalg.det(V) < 0.0
-    V[flip, :, 2] *= -1.0
-    half = n_sigma * np.sqrt(np.clip(w, 0.0, None))
-    quat = _matrix_to_quat_xyzw(V)
-    if single:
-        return half[0], quat[0]
-    return half, quat
-
-
-def _matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """Hamilton quaternions (x, y, z, w), ``w >= 0``, of rotation matrices ``R`` (M, 3, 3).
-
-    Shepperd's method: each quaternion from the largest of ``w², x², y², z²`` (via the trace
-    and the diagonal), so no division by a small number. The same rotation as scipy's
-    ``Rotation.from_matrix(R).as_quat()`` (the tests compare them); written here so that the
-    recording path does not import ``scipy.spatial`` and with it ``scipy.linalg`` and its BLAS
-    (~0.17 s and a second OpenBLAS thread pool in ``eskf propagate --rrd``).
-    """
-    R = np.asarray(R, dtype=float)
-    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    # 4·(w², x², y², z²) - 1 ... as the four candidates; the largest picks the branch
-    cand = np.stack([r00 + r11 + r22, r00 - r11 - r22, -r00 + r11 - r22, -r00 - r11 + r22], 1)
-    k = np.argmax(cand, axis=1)
-    s = 2.0 * np.sqrt(np.maximum(1.0 + np.take_along_axis(cand, k[:, None], 1)[:, 0], 0.0))
-    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    a01, a02, a12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    q = np.empty((R.shape[0], 4))
-    with np.errstate(divide="ignore", invalid="ignore"):  # s > 0 in the branch that is taken
-        branches = (
-            np.stack([d21 / s, d02 / s, d10 / s, 0.25 * s], 1),  # w largest
-            np.stack([0.25 * s, a01 / s, a02 / s, d21 / s], 1),  # x largest
-            np.stack([a01 / s, 0.25 * s, a12 / s, d02 / s], 1),  # y largest
-            np.stack([a02 / s, a12 / s, 0.25 * s, d10 / s], 1),  # z largest
-        )
-    for i, b in enumerate(branches):
-        q[k == i] = b[k == i]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 3] < 0] *= -1.0
-    return q
-
-
-def _sigma(var: np.ndarray) -> np.ndarray:
-    """Standard deviations of variances; a negative variance (a broken filter) gives NaN."""
-    var = np.asarray(var, dtype=float)
-    return np.sqrt(np.where(var >= 0.0, var, np.nan))
-
-
-def _as_t_ns(t_ns, n: int | None = None) -> np.ndarray:
-    """Integer nanoseconds as an int64 array (floats are rejected: they would lose digits)."""
-    t = np.asarray(t_ns)
-    if t.dtype.kind not in "iu":
-        raise ArgumentTypeError(f"t_ns must be integer nanoseconds, got dtype {t.dtype}")
-    t = t.astype(np.int64, copy=False).reshape(-1)
-    if n is not None and t.shape[0] != n:
-        raise ArgumentError(f"t_ns has {t.shape[0]} samples, expected {n}")
-    return t
-
-
-def _as_rows(x, n: int, k: int, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.shape != (n, k):
-        raise ArgumentError(f"{name} must have shape ({n}, {k}), got {a.shape}")
-    return a
-
-
-def _split_covariance(P, P_diag, P_pp, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Return ``(diag (n, 15) or None, P_pp (n, 3, 3) or None)`` from the accepted inputs."""
-    diag = None
-    pp = None
-    for arg in (P, P_diag):
-        if arg is None:
-            continue
-        a = np.asarray(arg, dtype=float)
-        if a.ndim == 3 and a.shape[0] == n and a.shape[1] == a.shape[2] and a.shape[1] >= 15:
-            diag = np.ascontiguousarray(np.einsum("nii->ni", a[:, :15, :15]))  # one gather
-            pp = a[:, _P, _P]
-        elif a.ndim == 2 and a.shape[0] == n and a.shape[1] >= 15:
-            diag = a[:, :15]
-        else:
-            raise ArgumentError(
-                f"covariance must have shape ({n}, 15, 15) (or larger, square) or ({n}, 15); "
-                f"got {a.shape}"
-            )
-    if P_pp is not None:
-        pp = np.asarray(P_pp, dtype=float)
-        if pp.shape != (n, 3, 3):
-            raise ArgumentError(f"P_pp must have shape ({n}, 3, 3), got {pp.shape}")
-    return diag, pp
-
-
-def _decimation_indices(n: int, max_points: int) -> np.ndarray:
-    """At most ``max_points`` evenly spaced indices into ``range(n)``, first and last kept."""
-    if n == 0:
-        return np.zeros(0, dtype=np.int64)
-    if max_points < 2:
-        raise ArgumentError(f"max_geometry_points must be >= 2, got {max_points}")
-    if n <= max_points:
-        return np.arange(n, dtype=np.int64)
-    return np.unique(np.linspace(0, n - 1, max_points).round().astype(np.int64))
-
-
-class _PoseDecimator:
-    """Which samples of one stream (estimate or truth) get a pose transform.
-
-    Every sample while the stream has had at most ``full_rate`` samples; after that the first
-    sample of each interval ``t_ns // period_ns`` of the time line (a change of interval from
-    the previous sample). Batched (:meth:`indices`) and per-sample (:meth:`take`) calls follow
-    the same rule and share the state, so they select the same samples. ``pending`` holds
-    ``(t_ns (1,), p (1, 3), q (1, 4))`` of the newest sample when it got no pose (the logger
-    sends it on flush / close, so that the last pose is always shown).
-    """
-
-    def __init__(self, period_ns: int | None, full_rate: int) -> None:
-        self.period = period_ns
-        self.full_rate = full_rate
-        self.count = 0
-        self.last_bucket: int | None = None
-        self.pending: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-
-    def indices(self, t_ns: np.ndarray) -> np.ndarray:
-        """Indices into ``t_ns`` (int64, shape (N,), N >= 1) that get a pose, ascending."""
-        n = t_ns.shape[0]
-        start, self.count = self.count, self.count + n
-        if self.period is None:
-            return np.arange(n)
-        bucket = t_ns // self.period
-        first = self.last_bucket
-        self.last_bucket = int(bucket[-1])
-        if self.count <= self.full_rate:
-            return np.arange(n)
-        keep = np.empty(n, dtype=bool)
-        keep[0] = first is None or bucket[0] != first
-        np.not_equal(bucket[1:], bucket[:-1], out=keep[1:])
-        keep[: max(0, self.full_rate - start)] = True
-        return np.flatnonzero(keep)
-
-    def take(self, t_ns: int) -> bool:
-        """Whether the next sample, at ``t_ns``, gets a pose (the rule of :meth:`indices`)."""
-        self.count += 1
-        if self.period is None:
-            return True
-        bucket = t_ns // self.period
-        keep = self.count <= self.full_rate or bucket != self.last_bucket
-        self.last_bucket = bucket
-        return keep
-
-
-def _normalize(q: np.ndarray) -> np.ndarray:
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
-def _attitude_error(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
-    r"""JPL left error δθ with ``q_true = exp_q(δθ) ⊗ q_est`` [rad], shape (M, 3).
-
-    In Hamilton terms (the JPL numbers read as body-to-world ``R``), this is the body-frame
-    perturbation ``R_true = R_est · exp(⌊δθ×⌋)`` (``conventions.md`` §4), so
-    ``δθ = Log(R_estᵀ R_true)``, computed from the Hamilton product ``d = q_est* ⊗ q_true``
-    (on xyzw rows made contiguous per component; the product is normalised once, which is
-    the same as normalising both factors). Long inputs are processed in blocks of
-    :data:`_CHUNK_ROWS` rows: the temporaries stay in the cache and are not fresh memory
-    (page faults) while rerun's writer runs.
-    """
-    q_est = np.asarray(q_est, dtype=float)
-    q_true = np.asarray(q_true, dtype=float)
-    m = q_est.shape[0]
-    if m > _CHUNK_ROWS:
-        out = np.empty((m, 3))
-        for a in range(0, m, _CHUNK_ROWS):
-            out[a : a + _CHUNK_ROWS] = _attitude_error(
-                q_est[a : a + _CHUNK_ROWS], q_true[a : a + _CHUNK_ROWS]
-            )
-        return out
-    ax, ay, az, aw = np.ascontiguousarray(q_est.T)
-    bx, by, bz, bw = np.ascontiguousarray(q_true.T)
-    x = aw * bx - ax * bw - ay * bz + az * by
-    y = aw * by + ax * bz - ay * bw - az * bx
-    z = aw * bz - ax * by + ay * bx - az * bw
-    w = aw * bw + ax * bx + ay * by + az * bz
-    vn = np.sqrt(x * x + y * y + z * z)
-    norm = np.sqrt(vn * vn + w * w)
-    angle = 2.0 * np.arctan2(vn, np.abs(w))  # d and -d are the same rotation: take w >= 0
-    small = vn < 1e-12 * norm
-    k = np.where(small, 2.0 / norm, angle / np.where(small, 1.0, vn))
-    k = np.where(w < 0.0, -k, k)
-    out = np.empty((k.shape[0], 3))
-    np.multiply(x, k, out=out[:, 0])
-    np.multiply(y, k, out=out[:, 1])
-    np.multiply(z, k, out=out[:, 2])
-    return out
-
-
-def _slerp(xp: np.ndarray, qp: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions ``qp`` (K, 4) given at sorted ``xp``.
-
-    The keys are normalised once; long ``x`` is processed in blocks of :data:`_CHUNK_ROWS`
-    (see :func:`_attitude_error`). Between nearly equal keys (angle < 1e-9) the interpolation
-    is linear (then normalised).
-    """
-    qn = _normalize(np.asarray(qp, dtype=float))
-    out = np.empty((x.shape[0], 4))
-    for a in range(0, x.shape[0], _CHUNK_ROWS):
-        xb = x[a : a + _CHUNK_ROWS]
-        i = np.clip(np.searchsorted(xp, xb, side="right") - 1, 0, len(xp) - 2)
-        x0 = xp[i]
-        u = (xb - x0) / (xp[i + 1] - x0)
-        q0, q1 = qn[i], qn[i + 1]
-        dot = np.einsum("ij,ij->i", q0, q1)
-        q1[dot < 0] *= -1.0  # the shorter arc (q1 is a gathered copy)
-        theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
-        sin_t = np.sin(theta)
-        lin = sin_t < 1e-9
-        inv = 1.0 / np.where(lin, 1.0, sin_t)
-        w0 = np.where(lin, 1.0 - u, np.sin((1.0 - u) * theta) * inv)
-        w1 = np.where(lin, u, np.sin(u * theta) * inv)
-        blk = out[a : a + _CHUNK_ROWS]
-        np.multiply(q0, w0[:, None], out=blk)
-        blk += q1 * w1[:, None]
-    return _normalize(out)
-
-
-def _interpolate_truth(
-    t_ns: np.ndarray, truth_t: np.ndarray, truth_q: np.ndarray, truth_p: np.ndarray, truth_v
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-    """Truth at the estimate times (slerp / linear), for estimates inside the truth's span.
-
-    Duplicate truth stamps keep their first sample. Returns ``(mask (N,), q (M, 4), p (M, 3),
-    v (M, 3) or None)`` with ``M = mask.sum()``.
-    """
-    if np.all(np.diff(truth_t) > 0):
-        idx = slice(None)
-    else:
-        order = np.argsort(truth_t, kind="stable")
-        idx = order[np.concatenate([[True], np.diff(truth_t[order]) > 0])]
-    tt = truth_t[idx]
-    if tt.shape == t_ns.shape and np.array_equal(tt, t_ns):  # same stamps: no interpolation
-        v = None if truth_v is None else truth_v[idx]
-        return np.ones(t_ns.shape, bool), truth_q[idx], truth_p[idx], v
-    # only the truth samples around [t_ns[0], t_ns[-1]] take part (one either side): a block of a
-    # long run logged piece by piece costs its own length, not the truth's
-    lo = max(int(np.searchsorted(tt, t_ns.min(), side="right")) - 1, 0)
-    hi = min(int(np.searchsorted(tt, t_ns.max(), side="left")) + 1, tt.shape[0])
-    if lo > 0 or hi < tt.shape[0]:
-        idx = slice(lo, hi) if isinstance(idx, slice) else idx[lo:hi]
-        tt = tt[lo:hi]
-    mask = (t_ns >= tt[0]) & (t_ns <= tt[-1])
-    # float seconds relative to the first truth stamp keep ns resolution over hours
-    x = (t_ns[mask] - tt[0]).astype(np.float64)
-    xp = (tt - tt[0]).astype(np.float64)
-    p = np.stack([np.interp(x, xp, truth_p[idx, i]) for i in range(3)], axis=1)
-    v = None
-    if truth_v is not None:
-        v = np.stack([np.interp(x, xp, truth_v[idx, i]) for i in range(3)], axis=1)
-    if len(tt) == 1:
-        q = np.repeat(truth_q[idx], x.shape[0], axis=0)
-    else:
-        q = _slerp(xp, truth_q[idx], x)
-    return mask, q, p, v
-
-
-def _error_rows(
-    t_ns: np.ndarray,
-    q_est: np.ndarray,
-    p_est: np.ndarray,
-    v_est: np.ndarray,
-    q_true: np.ndarray,
-    p_true: np.ndarray,
-    v_true: np.ndarray | None,
-) -> dict[str, np.ndarray]:
-    out = {
-        "t_ns": t_ns,
-        "p": p_true - p_est,
-        "theta": _attitude_error(q_est, q_true),
-    }
-    if v_true is not None:
-        out["v"] = v_true - v_est
-    return out
-
-
-# --------------------------------------------------------------------------------------------
-# blueprint
-# --------------------------------------------------------------------------------------------
-
-
-def _series_style(label: str, with_value: bool) -> list[tuple[str, str, list[int], float]]:
-    """``(field, name, RGBA, width)`` of each series of one plot component, in field order."""
-    fields = _FIELDS_VALUE if with_value else _FIELDS_SIGMA
-    tags = ([("", 255, 2.0)] if with_value else []) + [(" +3σ", 110, 1.0), (" -3σ", 110, 1.0)]
-    out = []
-    for i, (tag, alpha, width) in enumerate(tags):
-        for j, (ax, rgb) in enumerate(zip(_AXES, _AXIS_RGB, strict=True)):
-            out.append((fields[3 * i + j], f"{label}_{ax}{tag}", [*rgb.tolist(), alpha], width))
-    return out
-
-
-def plot_views(with_truth: bool = False, with_velocity_error: bool = False) -> list[Any]:
-    """The time-series views of the plots, for a layout of one's own (see :func:`make_blueprint`).
-
-    The plots are float32 struct components of :data:`PLOT_STATE` / :data:`PLOT_ERROR`, not
-    rerun ``Scalars``: each series is a ``SeriesLines`` visualizer whose ``Scalars:scalars``
-    input is mapped to one field of a component (rerun's component mappings, "plot any
-    scalar"), with its name, colour and width. A layout without these views shows no plots.
-
-    Parameters
-    ----------
-    with_truth : bool, optional
-        Also the position and attitude error views.
-    with_velocity_error : bool, optional
-        Also the velocity error view (the truth carries ``v_G``).
-
-    Returns
-    -------
-    list of rerun.blueprint.TimeSeriesView
-        State views (velocity, attitude σ, gyro bias, accel bias), then the error views.
-    """
-    import rerun.blueprint as rrb
-    from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
-
-    rr = _rr()
-    plots = list(_STATE_PLOTS)
-    if with_truth:
-        plots += [pl for pl in _ERROR_PLOTS if pl[1] != PLOT_ERR_VELOCITY or with_velocity_error]
-    views = []
-    for entity, component, title, label, with_value in plots:
-        series = []
-        for field, name, rgba, width in _series_style(label, with_value):
-            mapping = VisualizerComponentMapping(
-                target="Scalars:scalars",
-                source_kind=ComponentSourceKind.SourceComponent,
-                source_component=component,
-                selector=f".{field}",
-            )
-            lines = rr.SeriesLines(names=name, colors=[rgba], widths=width)
-            series.append(lines.visualizer(mappings=[mapping]))
-        views.append(rrb.TimeSeriesView(origin=entity, name=title, overrides={entity: series}))
-    return views
-
-
-def make_blueprint(with_truth: bool = False, with_velocity_error: bool = False) -> Any:
-    """Default viewer layout: the 3D view on the left, time-series plots on the right.
-
-    Parameters
-    ----------
-    with_truth : bool, optional
-        Add a tab with the errors against the ground truth (position, attitude).
-    with_velocity_error : bool, optional
-        Also show the velocity error (the truth carries ``v_G``).
-
-    Returns
-    -------
-    rerun.blueprint.Blueprint
-    """
-    import rerun.blueprint as rrb
-
-    views = plot_views(with_truth, with_velocity_error)
-    n_state = len(_STATE_PLOTS)
-    state_plots = rrb.Vertical(*views[:n_state], name="state")
-    if with_truth:
-        errors = rrb.Vertical(*views[n_state:], name="errors vs truth")
-        right: Any = rrb.Tabs(errors, state_plots)
-    else:
-        right = state_plots
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin=WORLD, name="trajectory (world)"),
-            right,
-            column_shares=[3, 2],
-        ),
-        collapse_panels=False,
-    )
-
-
-# --------------------------------------------------------------------------------------------
-# line strips that grow with time, in chunks
-# --------------------------------------------------------------------------------------------
-
-
-class _StripBuilder:
-    """A polyline that grows with the timeline, logged as chunk entities ``base/NNNN``.
-
-    Each chunk holds at most ``chunk_points`` points and is re-logged (as the prefix up to
-    the newest point) at the time of each point it receives, so the viewer's latest-at query
-    shows the path up to the time cursor; the cost is ``O(n · chunk_points)``, not ``O(n²)``.
-    Consecutive chunks share their end points, so the line is continuous.
-    """
-
-    def __init__(self, base: str, rgb: tuple[int, int, int], chunk_points: int) -> None:
-        if chunk_points < 2:
-            raise ArgumentError(f"chunk_points must be >= 2, got {chunk_points}")
-        self.base = base
-        self.rgb = rgb
-        self.chunk_points = chunk_points
-        self.k = 0
-        self.cur = np.zeros((0, 3))
-
-    def add(self, rec: Any, t_ns: np.ndarray, pts: np.ndarray, radius: float) -> None:
-        rr = _rr()
-        i, m = 0, len(t_ns)
-        while i < m:
-            take = min(self.chunk_points - len(self.cur), m - i)
-            base_len = len(self.cur)
-            chunk = np.concatenate([self.cur, pts[i : i + take]], axis=0)
-            first = max(0, 2 - base_len - 1)  # a strip needs at least 2 points
-            if first < take:
-                # one row per new point: the prefix chunk[:base_len + j + 1], j = first..take-1
-                n = take - first
-                lengths = base_len + 1 + np.arange(first, take)
-                rec.send_columns(
-                    f"{self.base}/{self.k:04d}",
-                    indexes=[_time_column(t_ns[i + first : i + take])],
-                    columns=[
-                        _prefix_strips_column(chunk, lengths),
-                        *_owned_columns(
-                            rr.LineStrips3D.columns(
-                                colors=np.tile(np.array(self.rgb, dtype=np.uint8), (n, 1)),
-                                radii=np.full(n, radius, dtype=np.float32),
-                            )
-                        ),
-                    ],
-                )
-            self.cur = chunk
-            if len(chunk) >= self.chunk_points:
-                self.k += 1
-                self.cur = chunk[-1:].copy()
-            i += take
-
-
-def _prefix_strips_column(points: np.ndarray, lengths: np.ndarray) -> Any:
-    """``LineStrips3D:strips`` column, row r = one strip ``points[:lengths[r]]`` (float32).
-
-    Built as arrow arrays in one gather (rerun's converter takes ~25 µs per strip), in arrow
-    memory (see :func:`_arrow_empty`).
-    """
-    rr = _rr()
-    import pyarrow as pa
-
-    ends = np.cumsum(lengths)
-    starts = ends - lengths
-    idx = np.arange(ends[-1]) - np.repeat(starts, lengths)
-    flat = _arrow_array(points[idx].reshape(-1), np.float32, pa.float32())
-    offsets = np.concatenate([[0], ends])
-    strips = pa.ListArray.from_arrays(
-        _arrow_array(offsets, np.int32, pa.int32()),
-        pa.FixedSizeListArray.from_arrays(flat, type=rr.encodings.Vec3DBatch._ARROW_DATATYPE),
-        type=rr.components.LineStrip3DBatch._ARROW_DATATYPE,
-    )
-    descr = rr.LineStrips3D.descriptor_strips()
-    return rr.ComponentColumn(descr, _ArrowBatch(strips, descr))
-
-
-def _arrow_empty(n: int, dtype: Any) -> tuple[Any, np.ndarray]:
-    """An uninitialised buffer of ``n`` items from pyarrow's memory pool and a numpy view of it.
-
-    Arrays handed to rerun live in arrow memory, not numpy memory: rerun's writer thread frees
-    each chunk after encoding it, and freeing an arrow array that wraps numpy memory needs the
-    GIL, so it waits (up to the 5 ms switch interval per chunk) while this thread computes the
-    next blocks; arrow memory is freed without the GIL (and pyarrow's pool reuses it: fewer page
-    faults). The numpy view must not outlive the filling.
-
-    Returns
-    -------
-    buffer : pyarrow.Buffer
-        ``n * itemsize`` bytes.
-    view : ndarray, shape (n,)
-        Writable view of ``buffer`` with ``dtype``.
-    """
-    import pyarrow as pa
-
-    dt = np.dtype(dtype)
-    buf = pa.allocate_buffer(n * dt.itemsize)
-    return buf, np.frombuffer(buf, dtype=dt)
-
-
-def _arrow_array(values: np.ndarray, dtype: Any, arrow_type: Any) -> Any:
-    """1-D ``values`` copied (cast to ``dtype``) into a new arrow array of ``arrow_type``."""
-    import pyarrow as pa
-
-    n = values.shape[0]
-    buf, view = _arrow_empty(n, dtype)
-    view[:] = values
-    return pa.Array.from_buffers(arrow_type, n, [None, buf])
-
-
-def _owned_columns(columns: Any) -> list[_ArrowBatch]:
-    """rerun component columns (e.g. ``rr.Transform3D.columns(...)``) copied into arrow memory.
-
-    rerun's converters wrap numpy memory (see :func:`_arrow_empty`); ``pa.concat_arrays`` of one
-    array is a deep copy into pyarrow's pool, with the same type.
-    """
-    import pyarrow as pa
-
-    return [
-        _ArrowBatch(pa.concat_arrays([c.as_arrow_array()]), c.component_descriptor())
-        for c in columns
-    ]
-
-
-class _ArrowBatch:
-    """Minimal ``rerun.ComponentBatchLike`` around a ready pyarrow array (no copy)."""
-
-    def __init__(self, array: Any, descriptor: Any) -> None:
-        self._array = array
-        self._descriptor = descriptor
-
-    def as_arrow_array(self) -> Any:
-        return self._array
-
-    def component_descriptor(self) -> Any:
-        return self._descriptor
-
-
-class _TimeColumn:
-    """``rerun.TimeColumnLike`` on :data:`TIMELINE`: exact int64 nanoseconds, arrow duration[ns].
-
-    One private copy of the stamps in arrow memory (:func:`_arrow_empty`), wrapped without
-    conversion (``rr.TimeColumn`` makes two passes); a column can be shared by all entities
-    logged at the same stamps. ``buffer`` (a ``pyarrow.Buffer`` of int64 stamps, e.g. a slice of
-    a larger one) is used instead of a copy when given.
-    """
-
-    def __init__(self, t_ns: np.ndarray | None, buffer: Any = None) -> None:
-        import pyarrow as pa
-
-        if buffer is None:
-            t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-            buffer, view = _arrow_empty(t.shape[0], np.int64)
-            view[:] = t
-        self._array = pa.Array.from_buffers(pa.duration("ns"), buffer.size // 8, [None, buffer])
-
-    def timeline_name(self) -> str:
-        return TIMELINE
-
-    def as_arrow_array(self) -> Any:
-        return self._array
-
-
-def _time_column(t_ns: np.ndarray) -> _TimeColumn:
-    """Time column of exact nanoseconds on :data:`TIMELINE`."""
-    return _TimeColumn(t_ns)
-
-
-#: Rows per ``send_columns`` call (one rerun chunk) for the full-rate series. rerun 0.41 encodes
-#: chunks of 8-16 k rows about 3x faster than one chunk of 720 000 rows (an hour at 200 Hz);
-#: 2-4 k rows add per-chunk overhead (~25 % slower), 32-128 k rows ~15-20 % slower.
-_CHUNK_ROWS = 16384
-
-
-def _row_blocks(t_ns: np.ndarray) -> list[tuple[int, int, _TimeColumn]]:
-    """``[(start, stop, time column), ...]`` covering the stamps in blocks of :data:`_CHUNK_ROWS`.
-
-    Entities logged at the same stamps share these blocks (and their time columns).
-    """
-    n = len(t_ns)
-    buf, view = _arrow_empty(n, np.int64)  # one private copy for all blocks
-    view[:] = np.asarray(t_ns).reshape(-1)
-    blocks = []
-    for a in range(0, n, _CHUNK_ROWS):
-        b = min(a + _CHUNK_ROWS, n)
-        blocks.append((a, b, _TimeColumn(None, buffer=buf.slice(8 * a, 8 * (b - a)))))
-    return blocks
-
-
-#: Struct fields of a plot component: the value and its ±3σ bounds (``hi = value + 3σ``,
-#: ``lo = value - 3σ``) per axis; a component without a value (the attitude σ) has the bounds
-#: around 0 only.
-_FIELDS_VALUE = ("x", "y", "z", "x_hi", "y_hi", "z_hi", "x_lo", "y_lo", "z_lo")
-_FIELDS_SIGMA = _FIELDS_VALUE[3:]
-
-
-def _band_columns(c: np.ndarray | None, s3: np.ndarray | None, out: np.ndarray) -> np.ndarray:
-    """Columns ``[c, c + s3, c - s3]`` (:data:`_FIELDS_VALUE`) into ``out`` (9, m), or
-    ``[+s3, -s3]`` (:data:`_FIELDS_SIGMA`) into ``out`` (6, m) without ``c``.
-
-    ``c`` (the scaled value) and ``s3`` (3σ, scaled): C-contiguous float64 (3, m); ``s3`` None
-    gives NaN bounds. Computed in float64 and rounded once into ``out``'s dtype (float32 for
-    rerun), each row of ``out`` (a field) contiguous. Returns ``out``.
-    """
-    if c is not None:
-        out[0:3] = c
-    if s3 is None:
-        out[-6:] = np.nan
-    elif c is None:
-        out[0:3] = s3
-        np.negative(s3, out=out[3:6], casting="unsafe")  # float64 -> float32: one rounding
-    else:
-        np.add(c, s3, out=out[3:6], casting="unsafe")
-        np.subtract(c, s3, out=out[6:9], casting="unsafe")
-    return out
-
-
-# --------------------------------------------------------------------------------------------
-# the logger
-# --------------------------------------------------------------------------------------------
 
 
 class RerunLogger:
@@ -1483,20 +862,6 @@ class RerunLogger:
         if "v" in err:
             parts.append((PLOT_ERR_VELOCITY, err["v"], _V, 1.0))
         self._series(PLOT_ERROR, blocks, diag, parts)
-
-
-def _fixed_size_rows(x: np.ndarray, k: int) -> Any:
-    """(m, k) rows as an arrow ``fixed_size_list<float32 not null>[k]`` array in arrow memory
-    (rerun's type of ``Translation3D`` and ``RotationQuat``; one instance per row)."""
-    import pyarrow as pa
-
-    m = x.shape[0]
-    buf, view = _arrow_empty(m * k, np.float32)
-    view.reshape(m, k)[...] = x
-    values = pa.Array.from_buffers(pa.float32(), m * k, [None, buf])
-    return pa.FixedSizeListArray.from_arrays(
-        values, type=pa.list_(pa.field("item", pa.float32(), nullable=False), k)
-    )
 
 
 def _send_poses(
