@@ -59,14 +59,19 @@ class SphinxRoles(griffe.Extension):
                 final = found.final_target if found.is_alias else found
             except (griffe.AliasResolutionError, griffe.CyclicAliasError):
                 continue
-            return final
+            # a public re-export (eskf.viz.rerun_logger.make_blueprint of viz._layout) is rendered
+            # where it is exported: link there
+            return (found.path if found.is_alias and _public(found.path) else final.path), final
         return None
 
     def _replace(self, m: re.Match, obj, pkg) -> str:
         tilde, target, call = m.group(1), m.group(2), m.group(3) or ""
         shown = (target.rsplit(".", 1)[-1] if tilde else target) + call
         found = self._resolve(target, obj, pkg)
-        # mkdocstrings renders public objects with a docstring (and modules): link those only
-        if found is None or not _public(found.path) or (found.docstring is None and not found.is_module):
+        if found is None:
             return f"`{shown}`"
-        return f"[`{shown}`][{found.path}]"
+        path, final = found
+        # mkdocstrings renders public objects with a docstring (and modules): link those only
+        if not _public(path) or (final.docstring is None and not final.is_module):
+            return f"`{shown}`"
+        return f"[`{shown}`][{path}]"
