@@ -170,10 +170,14 @@ def _eskf_subcommand(words: list[str]) -> list[str]:
 def _bash_commands() -> list[tuple[str, str]]:
     """``(page, line)`` of every line of every ``bash`` block, and the README's set-up commands."""
     cmds = [("README.md", _marked("main-command")), ("README.md", _marked("test-command"))]
+    seen = {c for _, c in cmds}
     for page, text in PAGES.items():
         for lang, body in _fenced_blocks(text):
             if lang == "bash":
-                cmds += [(page, ln.strip()) for ln in body.splitlines() if ln.strip()]
+                for line in (ln.strip() for ln in body.splitlines()):
+                    if line and line not in seen:  # a command on two pages runs once
+                        seen.add(line)
+                        cmds.append((page, line))
     return cmds
 
 
