@@ -98,7 +98,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import check_input_covariance, finite_time
+from ._checks import check_imu_finite, check_input_covariance, finite_time, imu_arrays
 from ._threads import single_threaded_blas
 from .clones import CovarianceBuffer
 from .errors import (
@@ -108,10 +108,9 @@ from .errors import (
     CloneIndexError,
     CovarianceError,
     CoverageError,
-    NonFiniteTimeError,
     TimestampError,
 )
-from .propagator import PropagationResult
+from .propagator import SAMPLE_MODELS, PropagationResult, sample_stencil
 from .state import (
     BA,
     BG,
@@ -147,10 +146,6 @@ __all__ = ["Filter", "FilterCounters", "StackedUpdateResult"]
 
 logger = logging.getLogger("eskf.filter")
 
-#: Samples needed before the start / at-or-after the end of a propagation, per sample model.
-STENCIL_BEFORE = {"cubic": 2, "linear": 1, "hold": 1}
-STENCIL_AFTER = {"cubic": 2, "linear": 1, "hold": 1}
-STENCIL_SIZE = {"cubic": 4, "linear": 2, "hold": 1}
 OUT_OF_ORDER_POLICIES = ("error", "drop")
 LOOKAHEAD_POLICIES = ("require", "allow")
 _DEFAULT = object()
@@ -328,7 +323,7 @@ class Filter:
         covariance_form: str = "cholesky",
     ):
         model = getattr(propagator, "sample_model", "cubic")
-        if model not in STENCIL_BEFORE:
+        if model not in SAMPLE_MODELS:
             raise ArgumentError(f"unsupported sample_model {model!r} of the propagator")
         P = np.array(P, dtype=float, copy=True)
         if P.ndim != 2 or P.shape[0] != P.shape[1]:
@@ -349,7 +344,8 @@ class Filter:
             raise ArgumentError(f"max_clones must be >= 1 or None, got {max_clones!r}")
         if not (callable(window_policy) or window_policy in WINDOW_POLICIES):
             raise ArgumentError(f"window_policy must be 'oldest', 'error', 'manual' or a callable, got {window_policy!r}")
-        need = STENCIL_BEFORE[model]
+        stencil = sample_stencil(model)
+        need = stencil.before
         if int(buffer_margin) < need:
             raise ArgumentError(
                 f"buffer_margin must be >= {need} for sample_model {model!r} (the interpolation stencil "
@@ -378,9 +374,7 @@ class Filter:
         if covariance_form not in COVARIANCE_FORMS:
             raise ArgumentError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {covariance_form!r}")
         self.covariance_form = covariance_form
-        self._need_after = STENCIL_AFTER[model]
-        self._need_before = STENCIL_BEFORE[model]
-        self._stencil_size = STENCIL_SIZE[model]
+        self._need_after, self._need_before, self._stencil_size = stencil.after, stencil.before, stencil.size
 
         self._state = state
         # slots: the window plus the clone taken before the oldest goes; unbounded: room to grow by 8
@@ -635,22 +629,12 @@ class Filter:
                 raise ArgumentError(f"one sample needs omega_m and accel_m of shape (3,), got {w.shape} and {a.shape}")
             t, w, a = t.reshape(1), w.reshape(1, 3), a.reshape(1, 3)
         else:
-            t = t.reshape(-1)
-            n = t.shape[0]
-            if w.shape != (n, 3) or a.shape != (n, 3):
-                raise ArgumentError(
-                    f"omega_m and accel_m must have shape ({n}, 3) to match t; got {w.shape} and {a.shape}"
-                )
+            t, w, a = imu_arrays(t, w, a)
         n = t.shape[0]
         if n == 0:
             return 0
+        check_imu_finite(t, w, a, of=" of this call")
         u = np.concatenate([w, a], axis=1)
-        bad = ~(np.isfinite(t) & np.all(np.isfinite(u), axis=1))
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            if not np.isfinite(t[i]):
-                raise NonFiniteTimeError(f"IMU sample {i} of this call: non-finite time {float(t[i])!r}", index=i)
-            raise TimestampError(f"IMU sample {i} of this call (t={float(t[i])!r}): non-finite time, rate or specific force", index=i)
         self._counters.received += n
 
         has_prev = self._b1 > self._b0
