@@ -19,15 +19,24 @@ _MAX_SIM_SAMPLES = 1e8  # eskf simulate: 5.8 days at 200 Hz
 
 
 def cmd_simulate(args) -> int:
+    """``eskf simulate``: check the options, simulate, write the directory atomically."""
+    _check_options(args)
+    out, parent = _output_dir(args)
+    rec, t_ns, noisy = _simulate(args)
+    _write_directory(args, out, parent, rec, t_ns)
+    if not args.quiet:
+        print(
+            f"eskf: wrote {t_ns.size} samples ({args.duration:g} s at {args.rate:g} Hz, {args.trajectory}, "
+            f"{'noisy' if noisy else 'noiseless'}, seed {args.seed}) to {out}/imu0.csv and "
+            f"{out}/groundtruth.csv",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _check_options(args) -> None:
+    """Duration, rate, sample count and origin as argparse cannot check them (exit 2)."""
     import math
-    import shutil
-    import tempfile
-
-    import numpy as np
-
-    from eskf.config import load_config
-    from eskf.errors import InputError
-    from eskf.io.euroc import EUROC_IMU_HEADER, EUROC_STATE_HEADER
 
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise _UsageError("--duration: expected a positive number of seconds")
@@ -41,6 +50,12 @@ def cmd_simulate(args) -> int:
     for flag in ("lat", "lon", "height"):
         if not math.isfinite(getattr(args, flag)):
             raise _UsageError(f"--{flag}: expected a finite number")
+
+
+def _output_dir(args) -> tuple[Path, Path]:
+    """The output directory (a link's target: the link is kept) and its parent, which must exist."""
+    from eskf.errors import InputError
+
     out = Path(args.out)
     if out.is_symlink():  # an output that is a link: its target is the output (the link is kept)
         out = Path(os.path.realpath(out))
@@ -51,8 +66,15 @@ def cmd_simulate(args) -> int:
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(f"parent directory {parent} does not exist", file=args.out)
+    return out, parent
+
+
+def _simulate(args):
+    """The recording (:func:`eskf.simulate.simulate_imu`), its integer-ns stamps, whether noisy."""
+    import numpy as np
 
     from eskf import simulate as sim
+    from eskf.config import load_config
 
     cfg = load_config(args.config) if args.config else None
     frame = cfg.frame() if cfg is not None else None
@@ -86,8 +108,20 @@ def cmd_simulate(args) -> int:
     )
     t0_ns = _parse_time_arg(args.t0, None, "--t0") if args.t0 else 0
     t_ns = t0_ns + np.rint(rec.t * 1e9).astype(np.int64)
+    return rec, t_ns, noise is not None
+
+
+def _write_directory(args, out: Path, parent: Path, rec, t_ns) -> None:
+    """``OUT/imu0.csv`` and ``OUT/groundtruth.csv`` in a hidden directory beside ``out``, moved
+    into place with signals held back (all or nothing; a replaced directory is removed after)."""
+    import shutil
+    import tempfile
+
+    import numpy as np
+
     from eskf.errors import OutputError
     from eskf.io._atomic import deferred_signals
+    from eskf.io.euroc import EUROC_IMU_HEADER, EUROC_STATE_HEADER
 
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
@@ -128,15 +162,6 @@ def cmd_simulate(args) -> int:
         raise
     if trash is not None:
         shutil.rmtree(trash, ignore_errors=True)
-    if not args.quiet:
-        print(
-            f"eskf: wrote {t_ns.size} samples ({args.duration:g} s at {args.rate:g} Hz, {args.trajectory}, "
-            f"{'noisy' if noise is not None else 'noiseless'}, seed {args.seed}) to {out}/imu0.csv and "
-            f"{out}/groundtruth.csv",
-            file=sys.stderr,
-        )
-    return 0
-
 
 
 def add_parser(sub, common) -> None:
