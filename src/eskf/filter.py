@@ -108,6 +108,7 @@ from .errors import (
     CloneIndexError,
     CovarianceError,
     CoverageError,
+    NonFiniteError,
     NonFiniteTimeError,
     TimestampError,
 )
@@ -132,7 +133,10 @@ from .update import (
     StackedUpdateResult,
     UpdateResult,
     _blas,
+    _check_measurement,
     _clone_pose,
+    _label,
+    _s_not_pd,
     apply_joseph,
     apply_update,
     chi2_threshold,
@@ -192,6 +196,14 @@ class _FilterStackedResult(StackedUpdateResult):
     @P.setter
     def P(self, value) -> None:
         pass
+
+
+def _work(a: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """``a`` as a C-contiguous writable array of ``dtype`` (a copy only when it is not): one compiled
+    signature for the compiled update whatever the caller's arrays are."""
+    if a.dtype != dtype or not a.flags.c_contiguous or not a.flags.writeable:
+        return np.array(a, dtype=dtype, order="C")
+    return a
 
 
 _RESULT_SLOTS = tuple(PropagationResult.__dict__[f.name] for f in fields(PropagationResult))
@@ -387,6 +399,8 @@ class Filter:
         slots = K + 8 if self.max_clones is None else max(K, self.max_clones + 1)
         self._cov = CovarianceBuffer(P, slots)
         self._col_cache: tuple[int, dict] = (-1, {})
+        self._layout_cache: tuple | None = None  # (version, rows, rot, add) of the compiled update
+        self._fast_update = _DEFAULT  # eskf._fast_filter once looked up (None: the numpy update)
         # clones in window order: times (lists) and poses (rows of arrays; grown on demand)
         self._clone_t: list[float] = [c.t for c in clones]
         self._clone_cam_t: list[float] = [c.t - self.time_offset for c in clones]
@@ -1004,11 +1018,12 @@ class Filter:
         unchanged.
         """
         p = self.chi2_probability if chi2_probability is _DEFAULT else chi2_probability
+        many = isinstance(hook, (list, tuple))
+        if self._compiled_update() is not None:  # no BLAS in it: no thread limit to take (~20-200 µs)
+            return self._update_many(hook, p) if many else self._update_one(hook, p)
         _blas()  # scipy's BLAS loaded before the limit is taken
         with single_threaded_blas():  # small products: threads cost far more than they bring (eskf._threads)
-            if isinstance(hook, (list, tuple)):
-                return self._update_many(hook, p)
-            return self._update_one(hook, p)
+            return self._update_many(hook, p) if many else self._update_one(hook, p)
 
     def _update_one(self, hook, p) -> UpdateResult:
         c = self._counters
@@ -1020,6 +1035,15 @@ class Filter:
         r, R = meas.residual, meas.R
         m = r.size
         cols, Hc = self._touched(meas.H, m, meas.name)
+        ff = self._compiled_update()
+        if ff is not None:
+            thresh = math.inf if p is None else chi2_threshold(p, m)
+            status, nis, S, dx = self._update_compiled(ff, cols, Hc, R, r, thresh, meas.name)
+            if status == ff.GATED:
+                c.gated += 1
+                return self._result(self._state, self.clones, False, True, nis, m, None, r, S, meas.name)
+            c.accepted += 1
+            return self._result(self._state, self.clones, True, False, nis, m, dx, r, S, meas.name)
         A = self._cov.array
         PHt, S, L = innovation(A, cols, Hc, R, r, meas.name)
         nis, z = nis_of(L, r)
@@ -1056,6 +1080,7 @@ class Filter:
         c = self._counters
         state, clones = self._state, self.clones
         A = self._cov.array
+        ff = self._compiled_update()
         items, keep = [], []
         for hook in hooks:
             c.updates += 1
@@ -1066,8 +1091,12 @@ class Filter:
                 continue
             m = meas.residual.size
             cols, Hc = self._touched(meas.H, m, meas.name)
-            PHt, S, L = innovation(A, cols, Hc, meas.R, meas.residual, meas.name)
-            nis = nis_of(L, meas.residual)[0]
+            if ff is not None:  # S and the NIS only (nothing changes)
+                PHt = None
+                _, nis, S, _ = self._update_compiled(ff, cols, Hc, meas.R, meas.residual, -math.inf, meas.name)
+            else:
+                PHt, S, L = innovation(A, cols, Hc, meas.R, meas.residual, meas.name)
+                nis = nis_of(L, meas.residual)[0]
             gated = p is not None and nis > chi2_threshold(p, m)
             items.append((meas, nis, S, gated))
             if gated:
@@ -1088,18 +1117,23 @@ class Filter:
                 Rs[row:row + m, row:row + m] = meas.R
                 row += m
             r = np.concatenate([k[0].residual for k in keep])
-            PHt = np.concatenate([k[3] for k in keep], axis=1) if len(keep) > 1 else keep[0][3]
-            S = Hs @ PHt[ucols] + Rs
-            try:
-                L = np.linalg.cholesky(0.5 * (S + S.T))
-            except np.linalg.LinAlgError:
-                raise CovarianceError(
-                    f"the stack of {len(keep)} accepted measurements: S = H P H^T + R is not positive definite"
-                ) from None
-            nis_all, z = nis_of(L, r)
-            dx = self._apply(A, PHt, L, z, ucols, Hs, Rs)
-            self._inject(dx)
-            dx_l = dx[self._cov.index()]
+            not_pd = f"the stack of {len(keep)} accepted measurements: S = H P H^T + R is not positive definite"
+            if ff is not None:
+                try:
+                    _, nis_all, _, dx_l = self._update_compiled(ff, ucols, Hs, Rs, r, math.inf, "stack")
+                except CovarianceError:
+                    raise CovarianceError(not_pd) from None
+            else:
+                PHt = np.concatenate([k[3] for k in keep], axis=1) if len(keep) > 1 else keep[0][3]
+                S = Hs @ PHt[ucols] + Rs
+                try:
+                    L = np.linalg.cholesky(0.5 * (S + S.T))
+                except np.linalg.LinAlgError:
+                    raise CovarianceError(not_pd) from None
+                nis_all, z = nis_of(L, r)
+                dx = self._apply(A, PHt, L, z, ucols, Hs, Rs)
+                self._inject(dx)
+                dx_l = dx[self._cov.index()]
         state, clones = self._state, self.clones
         results = tuple(
             self._result(state, clones, False, False, float("nan"), 0) if it is None
@@ -1110,6 +1144,72 @@ class Filter:
         res = _FilterStackedResult(results, state, None, clones, len(keep), nis_all, dof, dx_l)
         object.__setattr__(res, "_filter", self)
         return res
+
+    def _compiled_update(self):
+        """:mod:`eskf._fast_filter` for the ``"cholesky"`` form, or ``None``: the numpy update
+        (``covariance_form="joseph"``, the propagator's ``backend="reference"``, numba missing)."""
+        ff = self._fast_update
+        if ff is _DEFAULT:
+            ff = None
+            if getattr(self.propagator, "backend", "auto") != "reference":
+                try:
+                    from . import _fast_filter as ff
+                except ImportError:  # numba missing or broken: the numpy update
+                    ff = None
+            self._fast_update = ff
+        return ff if self.covariance_form == "cholesky" else None
+
+    def _layout(self):
+        """``(rows, rot, add)`` of the compiled update for the current block table (cached per layout):
+        the physical row of every logical row, the rotation segments (the IMU's and every clone's
+        attitude, in the order of the quaternion buffer) and the additive segments ``[first column,
+        length, offset in the value buffer]`` (IMU ``bg, v, ba, p``; every clone's position)."""
+        cache = self._layout_cache
+        cov = self._cov
+        if cache is None or cache[0] != cov.version:
+            K = len(cov.starts)
+            first = IMU_DIM + CLONE_DIM * np.arange(K, dtype=np.int64)
+            rot = np.concatenate([np.zeros(1, dtype=np.int64), first])
+            add = np.empty((K + 1, 3), dtype=np.int64)
+            add[0] = (3, IMU_DIM - 3, 0)  # bg, v, ba, p: error columns 3..15 = value offsets 0..12
+            add[1:, 0] = first + 3
+            add[1:, 1] = 3
+            add[1:, 2] = IMU_DIM - 3 + 3 * np.arange(K)
+            cache = self._layout_cache = (cov.version, cov.index().astype(np.int64), rot, add)
+        return cache[1], cache[2], cache[3]
+
+    def _update_compiled(self, ff, cols, Hc, R, r, thresh, name):
+        """One update by :func:`eskf._fast_filter.update_call` (in place); ``(status, nis, S, dx)``
+        with ``dx`` in window order. Errors as the numpy path (the filter is then unchanged)."""
+        rows, rot, add = self._layout()
+        K = len(self._clone_t)
+        s = self._state
+        qbuf = np.empty((K + 1, 4))
+        qbuf[0] = s.q
+        qbuf[1:] = self._cq[:K]
+        vbuf = np.concatenate((s.bg, s.v, s.ba, s.p, self._cp[:K].reshape(-1)))
+        m = r.shape[0]
+        S = np.empty((m, m))
+        dx = np.empty(rows.shape[0])
+        info = np.empty(ff.N_INFO)
+        ff.update_call(self._cov.array, rows, _work(cols, np.int64), _work(Hc), _work(R), _work(r), thresh,
+                       rot, add, qbuf, vbuf, S, dx, info)
+        status = int(info[0])
+        if status == ff.BAD_INPUT:
+            _check_measurement(r, Hc, R, name, cols)  # raises with the message
+            raise AssertionError("the compiled update's input check disagrees with eskf.update")
+        if status == ff.NOT_PD:
+            raise _s_not_pd(name, S)
+        if status == ff.NONFINITE:
+            raise NonFiniteError(f"{_label(name)}: the correction is not finite (P or R holds inf/NaN)")
+        if status == ff.OK:
+            v = vbuf
+            self._state = NominalState._trusted(qbuf[0], v[0:3], v[3:6], v[6:9], v[9:12], s.t)
+            if K:
+                self._cq[:K] = qbuf[1:]
+                self._cp[:K] = v[12:].reshape(K, 3)
+                self._clones_cache = None
+        return status, float(info[1]), S, dx
 
     def _apply(self, A, PHt, L, z, cols, Hc, R) -> np.ndarray:
         if self.covariance_form == "joseph":

@@ -384,11 +384,16 @@ def innovation(P, cols, Hc, R, r=None, name: str = ""):
     try:
         L = np.linalg.cholesky(S)
     except np.linalg.LinAlgError:
-        raise CovarianceError(
-            f"{_label(name)}: the innovation covariance S = H P H^T + R is not positive definite "
-            f"(diagonal {np.diag(S)}); P is not a valid covariance along H"
-        ) from None
+        raise _s_not_pd(name, S) from None
     return PHt, S, L
+
+
+def _s_not_pd(name: str, S) -> CovarianceError:
+    """The error of an innovation covariance that is not positive definite (also the compiled update's)."""
+    return CovarianceError(
+        f"{_label(name)}: the innovation covariance S = H P H^T + R is not positive definite "
+        f"(diagonal {np.diag(S)}); P is not a valid covariance along H"
+    )
 
 
 _BLAS = []

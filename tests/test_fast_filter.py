@@ -1,0 +1,180 @@
+"""The compiled update of eskf._fast_filter against the numpy update it replaces, and its error paths.
+
+``Filter.update`` with the ``"cholesky"`` form runs :func:`eskf._fast_filter.update_call`; a
+propagator with ``backend="reference"`` keeps the numpy path (``eskf.update.innovation``,
+``apply_update``, ``exp_times``, ``reset_attitudes``), which is the reference here. Small, seeded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eskf import ClonePose, ImuNoise, LocalFrame, Measurement, NominalState, Propagator
+from eskf.errors import CovarianceError, MeasurementError, NonFiniteError
+from eskf.filter import Filter
+
+pytest.importorskip("numba")
+
+NOISE = ImuNoise(1.6968e-4, 1.9393e-5, 2.0e-3, 3.0e-3)
+
+
+def _spd(rng, n, scale=1e-2):
+    A = rng.normal(size=(n, n))
+    return scale * (A @ A.T / n + np.eye(n))
+
+
+def _pair(rng, K=6, drop=(1, 3)):
+    """Two filters on the same window, compiled and numpy update; clones ``drop`` marginalised first
+    so that the slot table has gaps (free slots inside, logical rows not physical rows)."""
+    state = NominalState(q=rng.normal(size=4), bg=rng.normal(size=3) * 1e-3, v=rng.normal(size=3),
+                         ba=rng.normal(size=3) * 1e-2, p=rng.normal(size=3), t=2.0)
+    clones = [ClonePose(t=0.5 + 0.1 * k, q=rng.normal(size=4), p=rng.normal(size=3)) for k in range(K)]
+    P = _spd(rng, 15 + 6 * K)
+    fast = Filter(Propagator(LocalFrame(), NOISE), state, P, clones, max_clones=None)
+    ref = Filter(Propagator(LocalFrame(), NOISE, backend="reference"), state, P, clones, max_clones=None)
+    assert fast._compiled_update() is not None and ref._compiled_update() is None
+    for k in sorted(drop, reverse=True):
+        fast.marginalize(k)
+        ref.marginalize(k)
+    assert not fast._cov.is_compact()
+    return fast, ref
+
+
+def _measurement(rng, filt, m=9, blocks=("theta", "v", "clone0", "clone-1.p", "clone1.theta")):
+    H = {}
+    for name in blocks:
+        size = 6 if name.startswith("clone") and "." not in name else 3
+        H[name] = rng.normal(size=(m, size))
+    R = _spd(rng, m, 1e-3)  # not diagonal: the kernel's Cholesky check of R
+    return Measurement(rng.normal(size=m) * 1e-2, H, R, name="test")
+
+
+def _assert_same(fast, ref, rf, rr):
+    A, B = fast._cov.logical(), ref._cov.logical()
+    d = np.sqrt(np.outer(np.diag(B), np.diag(B)))
+    assert np.abs((A - B) / d).max() < 1e-12
+    np.testing.assert_array_equal(fast._cov.array, fast._cov.array.T)  # exactly symmetric
+    N = fast._cov.array.shape[0]
+    free = np.setdiff1d(np.arange(N), fast._cov.index())
+    assert not fast._cov.array[free].any()  # free slots stay zero
+    np.testing.assert_allclose(rf.dx, rr.dx, rtol=1e-12, atol=1e-12 * np.abs(rr.dx).max())
+    assert rf.nis == pytest.approx(rr.nis, rel=1e-12)
+    if hasattr(rr, "S"):
+        np.testing.assert_allclose(rf.S, rr.S, rtol=1e-12, atol=1e-12 * np.abs(rr.S).max())
+    np.testing.assert_allclose(fast.state.to_vector(), ref.state.to_vector(), rtol=0, atol=1e-15)
+    for a, b in zip(fast.clones, ref.clones, strict=True):
+        np.testing.assert_allclose(a.q, b.q, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(a.p, b.p, rtol=0, atol=1e-15)
+        assert a.q[3] >= 0.0 and abs(np.linalg.norm(a.q) - 1.0) < 1e-15
+    assert fast.state.q[3] >= 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_update_equals_the_numpy_update(seed):
+    """Through a slot table with gaps, blocks on the IMU and on clones (overlapping ones added), a
+    full-width H and a list of measurements: covariance, correction, NIS, S, state and clones."""
+    rng = np.random.default_rng(seed)
+    fast, ref = _pair(rng)
+    meas = _measurement(rng, fast)
+    _assert_same(fast, ref, fast.update(meas), ref.update(meas))
+    full = rng.normal(size=(5, fast.dim))
+    full[:, 3:9] = 0.0  # untouched columns
+    meas = Measurement(rng.normal(size=5) * 1e-2, full, np.eye(5) * 1e-3)
+    _assert_same(fast, ref, fast.update(meas), ref.update(meas))
+    many = [_measurement(rng, fast, m=4, blocks=(b,)) for b in ("clone0", "clone2", "p")]
+    sf, sr = fast.update(many, chi2_probability=0.999), ref.update(many, chi2_probability=0.999)
+    assert [x.gated for x in sf.results] == [x.gated for x in sr.results]
+    for a, b in zip(sf.results, sr.results, strict=True):
+        assert a.nis == pytest.approx(b.nis, rel=1e-12)
+        np.testing.assert_allclose(a.S, b.S, rtol=1e-12, atol=1e-12 * np.abs(b.S).max())
+    _assert_same(fast, ref, sf, sr)
+
+
+def test_compiled_gate_and_an_empty_jacobian():
+    """A χ²-gated measurement changes nothing (same NIS as the numpy path); H touching no state:
+    S = R, nothing changes but the renormalised quaternions."""
+    rng = np.random.default_rng(5)
+    fast, ref = _pair(rng)
+    before = fast._cov.array.copy()
+    wild = Measurement(np.full(3, 5.0), {"clone-1.p": np.eye(3)}, np.eye(3) * 1e-4, name="wild")
+    rf, rr = fast.update(wild, chi2_probability=0.99), ref.update(wild, chi2_probability=0.99)
+    np.testing.assert_allclose(rf.S, rr.S, rtol=1e-12)
+    assert rf.gated and rr.gated and not rf.accepted
+    assert rf.nis == pytest.approx(rr.nis, rel=1e-12)
+    np.testing.assert_array_equal(fast._cov.array, before)
+    assert fast.counters.gated == 1
+    r, R = np.array([0.3, -0.2]), np.diag([0.04, 0.09])
+    res = fast.update(Measurement(r, {}, R))
+    assert res.accepted and res.nis == pytest.approx(0.3**2 / 0.04 + 0.2**2 / 0.09)
+    np.testing.assert_array_equal(res.dx, np.zeros(fast.dim))
+    np.testing.assert_array_equal(fast._cov.array, before)
+
+
+@pytest.mark.parametrize("kind", ["residual", "H", "R not PD", "R asymmetric", "S not PD", "P inf"])
+def test_compiled_update_errors_leave_the_filter_unchanged(kind):
+    """Bad input raises the numpy path's error (class and message); nothing of the filter changes."""
+    rng = np.random.default_rng(9)
+    fast, ref = _pair(rng)
+    meas = _measurement(rng, fast, m=3, blocks=("clone0",))
+    r, H, R = meas.residual.copy(), dict(meas.H), meas.R.copy()
+    err, words = MeasurementError, None
+    if kind == "residual":
+        r[1] = np.nan
+        words = r"residual\[1\]"
+    elif kind == "H":
+        H["clone0"] = H["clone0"].copy()
+        H["clone0"][2, 4] = np.inf
+        err, words = MeasurementError, r"H\[2, "
+    elif kind == "R not PD":
+        R = np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) * 1e-3
+        err, words = CovarianceError, "R is not positive definite"
+    elif kind == "R asymmetric":
+        R[0, 1] += 1e-3
+        err, words = CovarianceError, "R is not symmetric"
+    elif kind == "S not PD":
+        R = np.eye(3) * 1e-9
+        H = {"clone0": np.zeros((3, 6))}
+        H["clone0"][:, 3:] = np.eye(3)
+        s = fast._columns("clone0.p")[0]  # make P indefinite along the clone's position
+        for f in (fast, ref):
+            f._cov.array[s:s + 3, s:s + 3] = -np.eye(3)
+        err, words = CovarianceError, "innovation covariance"
+    else:  # a non-finite cross-covariance: the correction is not finite
+        i = fast._columns("v")[0]
+        j = fast._columns("clone0")[0]
+        fast._cov.array[i, j] = fast._cov.array[j, i] = np.inf
+        err, words = NonFiniteError, "correction is not finite"
+    bad = Measurement(r, H, R, name="bad")
+    A, state, clones = fast._cov.array.copy(), fast.state, fast.clones
+    with pytest.raises(err, match=words) as got:
+        fast.update(bad)
+    if kind != "P inf":  # the numpy path words the same error
+        with pytest.raises(err) as want:
+            ref.update(bad)
+        assert str(got.value) == str(want.value)
+    np.testing.assert_array_equal(fast._cov.array, A)
+    assert fast.state is state and fast.clones == clones
+
+
+def test_row_products_against_numpy():
+    """The register-tiled products (any shape, tails of the 4 × 2 tiles) and the lower-triangular
+    P − W Wᵀ through a permuted layout, exactly symmetric."""
+    from eskf._fast_filter import _abt, _subtract_wwt
+
+    rng = np.random.default_rng(1)
+    for p, q, k in [(7, 5, 3), (4, 2, 1), (13, 9, 11), (1, 1, 4), (6, 3, 0)]:
+        X, Y = rng.normal(size=(p, k)), rng.normal(size=(q, k))
+        out = np.full((p, q), np.nan)
+        _abt(X, Y, out)
+        np.testing.assert_allclose(out, X @ Y.T, rtol=1e-14, atol=1e-14)
+    for n in (1, 5, 8, 11):
+        W = rng.normal(size=(n, 4))
+        N = n + 3
+        A = _spd(rng, N)
+        rows = rng.permutation(N)[:n].astype(np.int64)
+        want = A.copy()
+        want[np.ix_(rows, rows)] -= W @ W.T
+        _subtract_wwt(A, rows, W)
+        np.testing.assert_allclose(A, want, rtol=1e-14, atol=1e-14)
+        np.testing.assert_array_equal(A, A.T)
