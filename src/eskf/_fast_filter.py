@@ -405,3 +405,52 @@ def update_call(A, rows, cols, Hc, R, r, thresh, rot, add, qbuf, vbuf, S, dx, in
         for k in range(ln):
             vbuf[off + k] += dx[s + k]
     _reset(A, rows, rot, dx)
+
+
+@njit(cache=True, nogil=True)
+def window_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, q, p):
+    """Clone and marginalise in one call, in place on the physical covariance ``A (N, N)`` and on
+    the clone poses in window order (``cq (≥K+1, 4)``, ``cp (≥K+1, 3)``, ``K`` clones before).
+
+    ``s_new >= 0``: a clone of the IMU pose into the free slot at ``s_new`` (its rows and columns
+    zero): rows ``J A``, columns ``A Jᵀ``, block ``J A Jᵀ``, ``J`` the rows ``pose_rows (6,)`` of
+    the IMU (``[δθ, p̃]``) — the entries :meth:`eskf.clones.CovarianceBuffer.add_clone` writes.
+    Then ``s_old >= 0``: the slot at ``s_old`` marginalised (its rows and columns zeroed, as
+    :meth:`~eskf.clones.CovarianceBuffer.remove`). ``O(N)`` each, no copy of ``A``. The poses:
+    ``k_old >= 0`` removes row ``k_old`` (the later ones move up), ``s_new >= 0`` appends
+    ``(q, p)``.
+    """
+    if k_old >= 0:
+        for k in range(k_old, K - 1):
+            for c in range(4):
+                cq[k, c] = cq[k + 1, c]
+            for c in range(3):
+                cp[k, c] = cp[k + 1, c]
+        K -= 1
+    if s_new >= 0:
+        for c in range(4):
+            cq[K, c] = q[c]
+        for c in range(3):
+            cp[K, c] = p[c]
+    N = A.shape[0]
+    d = pose_rows.shape[0]
+    if s_new >= 0:
+        for a in range(d):
+            src = A[pose_rows[a]]
+            dst = A[s_new + a]
+            for j in range(N):
+                dst[j] = src[j]
+        for i in range(N):
+            Ai = A[i]
+            for a in range(d):
+                Ai[s_new + a] = A[s_new + a, i]
+        for a in range(d):
+            for b in range(d):
+                A[s_new + a, s_new + b] = A[pose_rows[a], pose_rows[b]]
+    if s_old >= 0:
+        for a in range(d):
+            A[s_old + a, :] = 0.0
+        for i in range(N):
+            Ai = A[i]
+            for a in range(d):
+                Ai[s_old + a] = 0.0

@@ -74,7 +74,7 @@ def remove_clone(P, k: int) -> np.ndarray:
     return P[np.ix_(keep, keep)]
 
 
-_POSE_ROWS = np.r_[THETA.start:THETA.stop, P_.start:P_.stop]  # the IMU rows a clone copies: [δθ, p̃]
+_POSE_ROWS = np.r_[THETA.start:THETA.stop, P_.start:P_.stop].astype(np.int64)  # the IMU rows a clone copies: [δθ, p̃]
 
 
 class CovarianceBuffer:
@@ -180,6 +180,24 @@ class CovarianceBuffer:
         A[:, s:s + CLONE_DIM] = rows.T  # P Jᵀ, and J P Jᵀ on the diagonal block (P symmetric)
         A[s:s + CLONE_DIM, s:s + CLONE_DIM] = rows[:, _POSE_ROWS]
         self.starts.append(s)
+        self.version += 1
+        return s
+
+    def window_step(self, clone: bool, k: int | None, window_call, *extra) -> int:
+        """:meth:`add_clone` (``clone``), then :meth:`remove` ``(k)`` (``k`` not ``None``, a logical
+        index ``>= 0``): the same entries, slots and table as those two, written by one compiled call
+        ``window_call(array, new start, removed start, pose rows, *extra)``
+        (:func:`eskf._fast_filter.window_call`; ``extra``: what the caller moves in the same call).
+        Returns the new clone's start (-1: none).
+        """
+        s = self.allocate() if clone else -1
+        s_old = -1 if k is None else self.starts[k]
+        window_call(self.array, s, s_old, _POSE_ROWS, *extra)
+        if s >= 0:
+            self.starts.append(s)
+        if s_old >= 0:
+            self.starts.pop(k)
+            self.free.append(s_old)
         self.version += 1
         return s
 

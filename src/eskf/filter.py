@@ -92,6 +92,7 @@ from __future__ import annotations
 
 import logging
 import math
+from bisect import bisect_left, bisect_right
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import NamedTuple
@@ -205,6 +206,10 @@ def _work(a: np.ndarray, dtype=np.float64) -> np.ndarray:
         return np.array(a, dtype=dtype, order="C")
     return a
 
+
+_NO_POSE = (np.zeros(4), np.zeros(3))  # window_call's (q, p) when no clone is added
+for _a in _NO_POSE:
+    _a.setflags(write=False)  # read-only, as a state's arrays (one compiled signature)
 
 _RESULT_SLOTS = tuple(PropagationResult.__dict__[f.name] for f in fields(PropagationResult))
 _FILTER_OF = _FilterPropagationResult.__dict__["_filter"]
@@ -418,7 +423,21 @@ class Filter:
         self._ba = np.empty((256, 3))
         self._b0 = 0
         self._b1 = 0
+        self._t_newest = -math.inf  # newest buffered stamp, a float (the single-sample feed compares it)
+        self._buffer_views()
         self._warned_drop = False
+
+    def __getstate__(self):
+        # the buffer's memoryviews and the compiled module do not pickle: rebuilt on load
+        d = self.__dict__.copy()
+        for k in ("_mt", "_mw", "_ma", "_fast_update"):
+            d.pop(k, None)
+        return d
+
+    def __setstate__(self, d) -> None:
+        self.__dict__.update(d)
+        self._fast_update = _DEFAULT
+        self._buffer_views()
 
     def __repr__(self) -> str:
         span = self.buffer_span
@@ -570,6 +589,14 @@ class Filter:
     def _times(self):
         return self._bt[self._b0 : self._b1]
 
+    def _buffer_views(self) -> None:
+        """Flat float memoryviews of the buffer arrays: the single-sample feed writes its 7 values
+        through them (~0.6 µs less per sample than three numpy row assignments)."""
+        self._mt = memoryview(self._bt)
+        self._mw = memoryview(self._bw).cast("B").cast("d")
+        self._ma = memoryview(self._ba).cast("B").cast("d")
+        self._cap = self._bt.shape[0]
+
     def _append(self, t: np.ndarray, u: np.ndarray) -> None:
         k = t.shape[0]
         n = self._b1 - self._b0
@@ -578,12 +605,17 @@ class Filter:
             new_cap = cap if n + k <= cap // 2 else max(2 * cap, 2 * (n + k))
             bt, bw, ba = np.empty(new_cap), np.empty((new_cap, 3)), np.empty((new_cap, 3))
             bt[:n], bw[:n], ba[:n] = self._view()
+            self._mt.release()
+            self._mw.release()
+            self._ma.release()
             self._bt, self._bw, self._ba, self._b0, self._b1 = bt, bw, ba, 0, n
+            self._buffer_views()
         b1 = self._b1
         self._bt[b1 : b1 + k] = t
         self._bw[b1 : b1 + k] = u[:, :3]
         self._ba[b1 : b1 + k] = u[:, 3:]
         self._b1 += k
+        self._t_newest = float(self._bt[self._b1 - 1])
 
     def _trim(self, k: int | None = None) -> None:
         """Drop the samples the stencil at the filter time no longer needs; ``k``: the last sample at
@@ -624,16 +656,20 @@ class Filter:
         if isinstance(t, _NUMBER):  # one sample: written straight into the buffer (the common driver call)
             tf = float(t)
             b1 = self._b1
-            if (b1 < self._bt.shape[0] and (b1 == self._b0 or tf > self._bt[b1 - 1])
+            if (b1 < self._cap and tf > self._t_newest  # newer than the newest (any, when empty)
                     and type(omega_m) is np.ndarray and type(accel_m) is np.ndarray
                     and omega_m.shape == (3,) and accel_m.shape == (3,)):
-                g, f = omega_m.tolist(), accel_m.tolist()
+                g0, g1, g2 = omega_m.tolist()
+                f0, f1, f2 = accel_m.tolist()
                 # finite (a NaN or ±inf makes the sum non-finite; a finite sum that overflows goes the
                 # general way, which checks element by element)
-                if math.isfinite(tf + g[0] + g[1] + g[2] + f[0] + f[1] + f[2]):
-                    self._bw[b1] = omega_m
-                    self._ba[b1] = accel_m
-                    self._bt[b1] = tf
+                if math.isfinite(tf + g0 + g1 + g2 + f0 + f1 + f2):
+                    j = 3 * b1
+                    mw, ma = self._mw, self._ma
+                    mw[j], mw[j + 1], mw[j + 2] = g0, g1, g2
+                    ma[j], ma[j + 1], ma[j + 2] = f0, f1, f2
+                    self._mt[b1] = tf
+                    self._t_newest = tf
                     self._b1 = b1 + 1
                     c = self._counters
                     c.received += 1
@@ -719,27 +755,31 @@ class Filter:
 
     # ------------------------------------------------------------------ coverage
     def _plan(self, t_target: float, strict: bool) -> _Plan:
-        """Which buffered samples a propagation from the filter time to ``t_target`` uses."""
-        t = self._times()
-        n = t.shape[0]
+        """Which buffered samples a propagation from the filter time to ``t_target`` uses.
+
+        Bisection over the buffer's memoryview (Python floats: ~2 µs less per camera frame than two
+        ``searchsorted`` calls and numpy scalars)."""
+        mt, b0, b1 = self._mt, self._b0, self._b1
+        n = b1 - b0
         t_f = self._state.t
         lim = self.extrapolation_limit
         if n == 0:
             raise CoverageError(f"the IMU buffer is empty; cannot propagate from {t_f!r} s to {t_target!r} s")
+        t_first, t_last = mt[b0], mt[b1 - 1]
         extrapolated = 0.0
-        k = int(t.searchsorted(t_f, side="right")) - 1
+        k = bisect_right(mt, t_f, b0, b1) - b0 - 1  # last sample at or before the filter time
         if k < 0:
-            before = float(t[0] - t_f)
+            before = t_first - t_f
             if before > lim:
                 raise CoverageError(
-                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; its oldest sample is {before:.6g} s after "
+                    f"IMU buffer covers [{t_first!r}, {t_last!r}] s; its oldest sample is {before:.6g} s after "
                     f"the filter time {t_f!r} s (extrapolation limit {lim} s)"
                 )
             extrapolated += before
             i0 = 0
         else:
             i0 = max(k - (self._need_before - 1), 0)
-        m = int(t.searchsorted(t_target, side="left"))  # first sample >= t_target
+        m = bisect_left(mt, t_target, b0, b1) - b0  # first sample >= t_target
         after = n - m
         short = False
         # Full stencil at the end, and (at the start of a stream, where the stencil is shifted
@@ -750,22 +790,22 @@ class Filter:
         elif after >= 1:
             if strict and self.lookahead == "require" and lim == 0.0:
                 raise CoverageError(
-                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; propagating to {t_target!r} s needs "
+                    f"IMU buffer covers [{t_first!r}, {t_last!r}] s; propagating to {t_target!r} s needs "
                     f"{i1 - m} sample(s) at or after it for the {self.propagator.sample_model} "
                     f"interpolation stencil, {after} buffered: feed more IMU first (can_propagate_to() "
                     "tells when), or construct the Filter with lookahead='allow'"
                 )
             short, i1 = True, n
         else:
-            beyond = float(t_target - t[-1])
+            beyond = t_target - t_last
             if beyond > lim:
                 raise CoverageError(
-                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; cannot propagate to {t_target!r} s, "
+                    f"IMU buffer covers [{t_first!r}, {t_last!r}] s; cannot propagate to {t_target!r} s, "
                     f"{beyond:.6g} s beyond the newest sample (extrapolation limit {lim} s)"
                 )
             short, i1 = True, n
             extrapolated += beyond
-        k_end = m if m < n and t[m] == t_target else m - 1
+        k_end = m if m < n and mt[b0 + m] == t_target else m - 1
         return _Plan(i0, i1, short, extrapolated, k_end)
 
     def can_propagate_to(self, t: float) -> bool:
@@ -833,8 +873,10 @@ class Filter:
         _FILTER_OF.__set__(live, self)
         return live
 
-    def _propagate(self, t: float):
-        """:meth:`propagate_to` on the covariance array as it is (slots in any order)."""
+    def _propagate(self, t: float, lean: bool = False):
+        """:meth:`propagate_to` on the covariance array as it is (slots in any order). ``lean``: the
+        caller needs no result (:meth:`propagate_and_clone`): the propagator's one-call path
+        without a result object when it is active; returns ``None`` then."""
         t_f = self._state.t
         if t < t_f:
             raise TimestampError(f"cannot propagate backwards: target {t!r} s is before the filter time {t_f!r} s")
@@ -843,14 +885,24 @@ class Filter:
         plan = self._plan(t, strict=True)
         i0, i1 = self._b0 + plan.i0, self._b0 + plan.i1
         A = self._cov.array
-        res = self.propagator.propagate(
-            self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
-            extrapolation_limit=self._extrapolation_limit(plan), out=A, check_P=False,
-        )
-        self._state = res.state
+        lim = self._extrapolation_limit(plan)
+        done = None
+        if lean:
+            inplace = getattr(self.propagator, "_propagate_inplace", None)
+            if inplace is not None:
+                done = inplace(self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t, lim)
+        if done is None:
+            res = self.propagator.propagate(
+                self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
+                extrapolation_limit=lim, out=A, check_P=False,
+            )
+            self._state, n_gaps = res.state, res.n_gaps
+        else:
+            res = None
+            self._state, n_gaps = done
         c = self._counters
         c.propagations += 1
-        c.gaps += res.n_gaps
+        c.gaps += n_gaps
         if plan.short:
             c.short_stencil += 1
         if plan.extrapolated > 0.0:
@@ -912,13 +964,30 @@ class Filter:
                 f"the window is full ({self.max_clones} clones): marginalize() one before cloning "
                 "(window_policy='error')"
             )
-        self._propagate(t_imu)
+        self._propagate(t_imu, lean=True)
         state = self._state
-        self._cov.add_clone()
         K = len(times)
         if K == self._cq.shape[0]:
             self._cq = np.concatenate([self._cq, np.zeros_like(self._cq)])
             self._cp = np.concatenate([self._cp, np.zeros_like(self._cp)])
+        ff = self._compiled()
+        over = policy != "manual" and self.max_clones is not None and K + 1 > self.max_clones
+        drop = over and policy == "oldest" and K == self.max_clones
+        if ff is not None and (drop or not over):
+            # the camera-frame step: clone and (a full window) marginalise the oldest in one compiled
+            # call, the same entries, slots and table as add_clone + marginalize(0)
+            self._cov.window_step(True, 0 if drop else None, ff.window_call, self._cq, self._cp, 0 if drop else -1,
+                                  K, state.q, state.p)
+            if drop:
+                times.pop(0)
+                self._clone_cam_t.pop(0)
+                self._counters.marginalized += 1
+            times.append(t_imu)
+            self._clone_cam_t.append(t_cam)
+            self._clones_cache = None
+            self._counters.clones_added += 1
+            return _clone_pose(t_imu, state.q, state.p)
+        self._cov.add_clone()
         self._cq[K] = state.q
         self._cp[K] = state.p
         times.append(t_imu)
@@ -978,9 +1047,13 @@ class Filter:
         if removed.q.flags.writeable:
             removed.q.setflags(write=False)
             removed.p.setflags(write=False)
-        self._cov.remove(k)
-        self._cq[k:K - 1] = self._cq[k + 1:K]
-        self._cp[k:K - 1] = self._cp[k + 1:K]
+        ff = self._compiled()
+        if ff is not None:
+            self._cov.window_step(False, k, ff.window_call, self._cq, self._cp, k, K, _NO_POSE[0], _NO_POSE[1])
+        else:
+            self._cov.remove(k)
+            self._cq[k:K - 1] = self._cq[k + 1:K]
+            self._cp[k:K - 1] = self._cp[k + 1:K]
         self._clone_t.pop(k)
         self._clone_cam_t.pop(k)
         self._clones_cache = None
@@ -1145,9 +1218,9 @@ class Filter:
         object.__setattr__(res, "_filter", self)
         return res
 
-    def _compiled_update(self):
-        """:mod:`eskf._fast_filter` for the ``"cholesky"`` form, or ``None``: the numpy update
-        (``covariance_form="joseph"``, the propagator's ``backend="reference"``, numba missing)."""
+    def _compiled(self):
+        """:mod:`eskf._fast_filter`, or ``None`` (the propagator's ``backend="reference"``, numba
+        missing): then the numpy code runs."""
         ff = self._fast_update
         if ff is _DEFAULT:
             ff = None
@@ -1157,7 +1230,12 @@ class Filter:
                 except ImportError:  # numba missing or broken: the numpy update
                     ff = None
             self._fast_update = ff
-        return ff if self.covariance_form == "cholesky" else None
+        return ff
+
+    def _compiled_update(self):
+        """:mod:`eskf._fast_filter` for the ``"cholesky"`` form, or ``None``: the numpy update
+        (``covariance_form="joseph"``, see also :meth:`_compiled`)."""
+        return self._compiled() if self.covariance_form == "cholesky" else None
 
     def _layout(self):
         """``(rows, rot, add)`` of the compiled update for the current block table (cached per layout):

@@ -706,6 +706,36 @@ class Propagator:
             int(n_dup), int(n_gaps), max_dt, health, history, out,
         )
 
+    def _propagate_inplace(self, state, P, t, w, a, t_end: float, extrapolation_limit=None):
+        """:meth:`propagate` ``(state, P, t, w, a, t_end, out=P, check_P=False)`` for an owner of ``P``
+        (:class:`~eskf.filter.Filter`, per camera frame) that needs the new state only: one compiled
+        call, no result object. ``t, w, a`` C-contiguous float64 (rows of the owner's buffer),
+        ``P`` C-contiguous. Returns ``(new_state, n_gaps)``, or ``None`` when the one-call path is
+        not active (then nothing happened: call :meth:`propagate`). Errors, gap reports and the
+        health check of the IMU block as :meth:`propagate`.
+        """
+        if self._fast is None:
+            self._fast_params()
+        if not self._call:
+            return None
+        mod = self._call_mod
+        out = np.empty(mod.N_OUT)
+        t0 = state.t
+        lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
+        mod.propagate_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, P, self._fpar, self._ipar, t0,
+                           t_end, lim, out, P, True, _EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
+        if out[0]:
+            self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
+        n_gaps = int(out[4])
+        if n_gaps:
+            self._report_gaps(out[10:12], n_gaps, 0)
+        if not out[6]:  # the IMU block's Cholesky failed: the eigenvalue check logs it
+            check_covariance(P[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
+                             where=f"after propagation to t={t_end!r} s", exact=True)
+        xs = out[mod.O_X:mod.O_X + 16]
+        xs.setflags(write=False)
+        return NominalState._packed(xs, t_end, biases_of=state), n_gaps
+
     def _fast_params(self):
         """The kernel's static arguments, or ``False`` when the reference loop must run."""
         if self._fast is None:
