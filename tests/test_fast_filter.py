@@ -178,3 +178,71 @@ def test_row_products_against_numpy():
         _subtract_wwt(A, rows, W)
         np.testing.assert_allclose(A, want, rtol=1e-14, atol=1e-14)
         np.testing.assert_array_equal(A, A.T)
+
+
+@pytest.fixture(scope="module")
+def rec():
+    from eskf import FigureEightTrajectory, simulate_imu
+
+    return simulate_imu(FigureEightTrajectory(), LocalFrame(), 200.0, 1.2, noise=NOISE, rng=3)
+
+
+@pytest.mark.parametrize("policy", ["oldest", "manual", "callable", "unbounded"])
+def test_compiled_camera_frame_equals_the_numpy_window_steps(rec, policy):
+    """propagate_and_clone in one compiled call (propagation, clone into a free slot, oldest
+    marginalised) and marginalize() = the propagator's call + CovarianceBuffer.add_clone / remove
+    and the clone-pose shifts: same slots, table, poses and covariance (to round-off), also with
+    the window policies that take the Python path, a clone at the filter time and growth."""
+    P0 = np.diag(np.r_[np.full(3, 1e-5), np.full(3, 1e-6), np.full(3, 1e-3), np.full(3, 1e-4), np.full(3, 1e-4)])
+    kw = {"oldest": {"max_clones": 3}, "manual": {"max_clones": 3, "window_policy": "manual"},
+          "callable": {"max_clones": 3, "window_policy": lambda f: 1}, "unbounded": {"max_clones": None}}[policy]
+    prop = Propagator(LocalFrame(), NOISE)
+    fast = Filter(prop, rec.truth.state(0), P0, **kw)
+    ref = Filter(prop, rec.truth.state(0), P0, **kw)
+    ref._fast_update = None  # the numpy window steps (the propagation stays the compiled one)
+    for f in (fast, ref):
+        f.feed_imu(rec.t, rec.omega_m, rec.accel_m)
+    n_frames = 12 if policy == "unbounded" else 7  # unbounded: grows past the 8 spare slots
+    for k in range(n_frames):
+        tc = 0.04 * (k + 1) + 0.0013
+        a, b = fast.propagate_and_clone(tc), ref.propagate_and_clone(tc)
+        if k == 2:  # a second clone at the filter time is refused; marginalize() by index
+            for f in (fast, ref):
+                f.marginalize(1)
+        if policy == "manual" and k % 2:
+            for f in (fast, ref):
+                f.trim_window()
+        assert a.t == b.t
+        np.testing.assert_array_equal(a.q, b.q)
+        assert fast._cov.starts == ref._cov.starts and fast._cov.free == ref._cov.free
+        assert fast.window == ref.window and fast.window_camera == ref.window_camera
+        A, B = fast._cov.array, ref._cov.array
+        assert A.shape == B.shape
+        np.testing.assert_allclose(A, B, rtol=1e-13, atol=1e-13 * np.abs(B).max())
+        np.testing.assert_array_equal(A, A.T)
+        for x, y in zip(fast.clones, ref.clones, strict=True):
+            np.testing.assert_allclose(x.q, y.q, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(x.p, y.p, rtol=0, atol=1e-12)
+        assert fast.counters == ref.counters
+    free = np.setdiff1d(np.arange(fast._cov.array.shape[0]), fast._cov.index())
+    assert not fast._cov.array[free].any()
+    for f in (fast, ref):  # a clone at the filter time: no propagation, the window step alone
+        f.marginalize(-1)
+        f.propagate_and_clone(f.t)
+    np.testing.assert_allclose(fast._cov.logical(), ref._cov.logical(), rtol=1e-13, atol=1e-16)
+
+
+def test_compiled_camera_frame_errors_leave_the_filter_unchanged(rec):
+    """A frame the buffer does not cover raises before anything is written (table, slots, poses)."""
+    from eskf import CoverageError
+
+    prop = Propagator(LocalFrame(), NOISE)
+    filt = Filter(prop, rec.truth.state(0), np.eye(15) * 1e-4, max_clones=2)
+    filt.feed_imu(rec.t[:60], rec.omega_m[:60], rec.accel_m[:60])
+    for k in range(3):
+        filt.propagate_and_clone(0.05 * (k + 1))
+    A, starts, free, clones = filt._cov.array.copy(), list(filt._cov.starts), list(filt._cov.free), filt.clones
+    with pytest.raises(CoverageError):
+        filt.propagate_and_clone(float(rec.t[59]) + 0.01)
+    np.testing.assert_array_equal(filt._cov.array, A)
+    assert filt._cov.starts == starts and filt._cov.free == free and filt.clones == clones

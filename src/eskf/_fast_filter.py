@@ -37,7 +37,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["update_call", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
+from ._fast import _run_local
+from ._fast_call import O_X, _pack, _prepare, _unpack, finish_call
+
+__all__ = ["update_call", "window_call", "cycle_call", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
 
 OK, BAD_INPUT, NOT_PD, GATED, NONFINITE = 0, 1, 2, 3, 4
 N_INFO = 2  # info = [status, nis]
@@ -407,19 +410,9 @@ def update_call(A, rows, cols, Hc, R, r, thresh, rot, add, qbuf, vbuf, S, dx, in
     _reset(A, rows, rot, dx)
 
 
-@njit(cache=True, nogil=True)
-def window_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, q, p):
-    """Clone and marginalise in one call, in place on the physical covariance ``A (N, N)`` and on
-    the clone poses in window order (``cq (≥K+1, 4)``, ``cp (≥K+1, 3)``, ``K`` clones before).
-
-    ``s_new >= 0``: a clone of the IMU pose into the free slot at ``s_new`` (its rows and columns
-    zero): rows ``J A``, columns ``A Jᵀ``, block ``J A Jᵀ``, ``J`` the rows ``pose_rows (6,)`` of
-    the IMU (``[δθ, p̃]``) — the entries :meth:`eskf.clones.CovarianceBuffer.add_clone` writes.
-    Then ``s_old >= 0``: the slot at ``s_old`` marginalised (its rows and columns zeroed, as
-    :meth:`~eskf.clones.CovarianceBuffer.remove`). ``O(N)`` each, no copy of ``A``. The poses:
-    ``k_old >= 0`` removes row ``k_old`` (the later ones move up), ``s_new >= 0`` appends
-    ``(q, p)``.
-    """
+@njit(cache=True, forceinline=True)
+def _window(A, s_new, s_old, pose_rows, cq, cp, k_old, K, q, p):
+    """The body of :func:`window_call` (inlined into :func:`cycle_call` too)."""
     if k_old >= 0:
         for k in range(k_old, K - 1):
             for c in range(4):
@@ -454,3 +447,82 @@ def window_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, q, p):
             Ai = A[i]
             for a in range(d):
                 Ai[s_old + a] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def window_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, q, p):
+    """Clone and marginalise in one call, in place on the physical covariance ``A (N, N)`` and on
+    the clone poses in window order (``cq (≥K+1, 4)``, ``cp (≥K+1, 3)``, ``K`` clones before).
+
+    ``s_new >= 0``: a clone of the IMU pose into the free slot at ``s_new`` (its rows and columns
+    zero): rows ``J A``, columns ``A Jᵀ``, block ``J A Jᵀ``, ``J`` the rows ``pose_rows (6,)`` of
+    the IMU (``[δθ, p̃]``) — the entries :meth:`eskf.clones.CovarianceBuffer.add_clone` writes.
+    Then ``s_old >= 0``: the slot at ``s_old`` marginalised (its rows and columns zeroed, as
+    :meth:`~eskf.clones.CovarianceBuffer.remove`). ``O(N)`` each, no copy of ``A``. The poses:
+    ``k_old >= 0`` removes row ``k_old`` (the later ones move up), ``s_new >= 0`` appends
+    ``(q, p)``. Returns True.
+    """
+    _window(A, s_new, s_old, pose_rows, cq, cp, k_old, K, q, p)
+    return True
+
+
+@njit(cache=True, fastmath=_FM, nogil=True)
+def cycle_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, t0,
+               t_end, lim, out):
+    """A camera frame in one call: :func:`eskf._fast_call.propagate_call` in place (``P_out = P =
+    A``, no history), then, when it succeeded, :func:`window_call` with the propagated pose as the
+    new clone. Returns whether the propagation's status is OK (else nothing was written: the caller
+    raises the propagator's error from ``out``).
+
+    The propagation is ``propagate_call``'s body with the same callees and argument types, so the
+    compiled kernels (``eskf._fast._run_local``, ``eskf._fast_prep.prepare_nodes``) come from their
+    own caches: only this function's body compiles here.
+    """
+    tau, U0, Um, U1, ok = _prepare(t, w, a, t0, t_end, lim, ipar[0], fpar[3], ipar[4] != 0, out)
+    if not ok:
+        return False
+    ws = np.empty(466)
+    x = ws[0:16]
+    _pack(q0, bg0, v0, ba0, p0, x)
+    q, bg, v, ba, p, wG, gvec, gpar = _unpack(x, fpar)
+    qc = fpar[4:16]
+    P0 = ws[16:241].reshape(15, 15)
+    Pii = ws[241:466].reshape(15, 15)
+    for i in range(15):
+        for j in range(15):
+            P0[i, j] = A[i, j]
+            Pii[i, j] = A[i, j]
+    e2 = np.empty((0, 0))
+    e3 = np.empty((0, 0, 0))
+    Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba, Pii, qc, wG, gvec, gpar, ipar[1], ipar[2] != 0,
+                     ipar[3], e2, e2, e2, e2, e3)
+    finish_call(x, A, P0, Pii, Phi, q, v, p, out, A, True)
+    _window(A, s_new, s_old, pose_rows, cq, cp, k_old, K, out[O_X:O_X + 4], out[O_X + 13:O_X + 16])
+    return True
+
+
+def _callee_stamp() -> tuple:
+    """SHA-256 of the sources whose compiled code :func:`cycle_call` takes in."""
+    import hashlib
+    from pathlib import Path
+
+    from . import _fast, _fast_call, _fast_prep
+
+    return tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in (_fast, _fast_prep, _fast_call))
+
+
+def _cache_follows_callees() -> None:
+    """As :func:`eskf._fast_call._cache_follows_callees`: this module's on-disk cache depends on
+    the sources of the kernels it compiles in (``cycle_call`` inlines ``eskf._fast_call``'s
+    helpers and links ``eskf._fast``'s kernel), so an edit there recompiles it instead of loading a
+    stale kernel. numba cache internals (0.60-0.68); where they differ nothing is changed."""
+    stamp = _callee_stamp()
+    for obj in list(globals().values()):
+        if getattr(getattr(obj, "py_func", None), "__module__", None) != __name__:
+            continue
+        cache_file = getattr(getattr(obj, "_cache", None), "_cache_file", None)
+        if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+            cache_file._source_stamp = (cache_file._source_stamp, stamp)
+
+
+_cache_follows_callees()

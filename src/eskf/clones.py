@@ -183,6 +183,22 @@ class CovarianceBuffer:
         self.version += 1
         return s
 
+    def window_slots(self, clone: bool, k: int | None) -> tuple[int, int]:
+        """``(start of the new clone, start of the clone k to remove)`` that :meth:`add_clone` and
+        :meth:`remove` would use (-1: none); grows the array when no slot is free, nothing else
+        changes. A compiled call writes the entries, then :meth:`commit_window` records them."""
+        if clone and not self.free:
+            self._grow(2 * self.n_slots)
+        return (self.free[-1] if clone else -1), (-1 if k is None else self.starts[k])
+
+    def commit_window(self, clone: bool, k: int | None) -> None:
+        """The table after the entries :meth:`window_slots` planned were written."""
+        if clone:
+            self.starts.append(self.free.pop())
+        if k is not None:
+            self.free.append(self.starts.pop(k))
+        self.version += 1
+
     def window_step(self, clone: bool, k: int | None, window_call, *extra) -> int:
         """:meth:`add_clone` (``clone``), then :meth:`remove` ``(k)`` (``k`` not ``None``, a logical
         index ``>= 0``): the same entries, slots and table as those two, written by one compiled call
@@ -190,15 +206,9 @@ class CovarianceBuffer:
         (:func:`eskf._fast_filter.window_call`; ``extra``: what the caller moves in the same call).
         Returns the new clone's start (-1: none).
         """
-        s = self.allocate() if clone else -1
-        s_old = -1 if k is None else self.starts[k]
+        s, s_old = self.window_slots(clone, k)
         window_call(self.array, s, s_old, _POSE_ROWS, *extra)
-        if s >= 0:
-            self.starts.append(s)
-        if s_old >= 0:
-            self.starts.pop(k)
-            self.free.append(s_old)
-        self.version += 1
+        self.commit_window(clone, k)
         return s
 
     def remove(self, k: int) -> None:

@@ -101,7 +101,7 @@ import numpy as np
 
 from ._checks import check_input_covariance, finite_time
 from ._threads import single_threaded_blas
-from .clones import CovarianceBuffer
+from .clones import _POSE_ROWS, CovarianceBuffer
 from .errors import (
     ArgumentError,
     ArgumentTypeError,
@@ -873,10 +873,13 @@ class Filter:
         _FILTER_OF.__set__(live, self)
         return live
 
-    def _propagate(self, t: float, lean: bool = False):
-        """:meth:`propagate_to` on the covariance array as it is (slots in any order). ``lean``: the
-        caller needs no result (:meth:`propagate_and_clone`): the propagator's one-call path
-        without a result object when it is active; returns ``None`` then."""
+    def _propagate(self, t: float, lean: bool = False, cycle=None):
+        """:meth:`propagate_to` on the covariance array as it is (slots in any order).
+
+        ``lean``: the caller needs no result (:meth:`propagate_and_clone`): the propagator's
+        one-call path without a result object when it is active, with the compiled window step
+        ``cycle = (call, args)`` in the same call (see ``Propagator._propagate_inplace``). Returns
+        ``True`` when that path ran, else ``None``."""
         t_f = self._state.t
         if t < t_f:
             raise TimestampError(f"cannot propagate backwards: target {t!r} s is before the filter time {t_f!r} s")
@@ -890,7 +893,7 @@ class Filter:
         if lean:
             inplace = getattr(self.propagator, "_propagate_inplace", None)
             if inplace is not None:
-                done = inplace(self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t, lim)
+                done = inplace(self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t, lim, cycle)
         if done is None:
             res = self.propagator.propagate(
                 self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
@@ -898,7 +901,7 @@ class Filter:
             )
             self._state, n_gaps = res.state, res.n_gaps
         else:
-            res = None
+            res = True
             self._state, n_gaps = done
         c = self._counters
         c.propagations += 1
@@ -964,8 +967,6 @@ class Filter:
                 f"the window is full ({self.max_clones} clones): marginalize() one before cloning "
                 "(window_policy='error')"
             )
-        self._propagate(t_imu, lean=True)
-        state = self._state
         K = len(times)
         if K == self._cq.shape[0]:
             self._cq = np.concatenate([self._cq, np.zeros_like(self._cq)])
@@ -974,10 +975,17 @@ class Filter:
         over = policy != "manual" and self.max_clones is not None and K + 1 > self.max_clones
         drop = over and policy == "oldest" and K == self.max_clones
         if ff is not None and (drop or not over):
-            # the camera-frame step: clone and (a full window) marginalise the oldest in one compiled
-            # call, the same entries, slots and table as add_clone + marginalize(0)
-            self._cov.window_step(True, 0 if drop else None, ff.window_call, self._cq, self._cp, 0 if drop else -1,
-                                  K, state.q, state.p)
+            # the camera frame in one compiled call: propagation, the clone and (a full window) the
+            # oldest marginalised, the same entries, slots and table as propagate, add_clone and
+            # marginalize(0)
+            cov = self._cov
+            k_old = 0 if drop else None
+            s_new, s_old = cov.window_slots(True, k_old)
+            wargs = (s_new, s_old, _POSE_ROWS, self._cq, self._cp, 0 if drop else -1, K)
+            if self._propagate(t_imu, lean=True, cycle=(ff.cycle_call, wargs)) is not True:
+                ff.window_call(cov.array, *wargs, self._state.q, self._state.p)  # no compiled propagation ran
+            cov.commit_window(True, k_old)
+            state = self._state
             if drop:
                 times.pop(0)
                 self._clone_cam_t.pop(0)
@@ -987,6 +995,8 @@ class Filter:
             self._clones_cache = None
             self._counters.clones_added += 1
             return _clone_pose(t_imu, state.q, state.p)
+        self._propagate(t_imu)
+        state = self._state
         self._cov.add_clone()
         self._cq[K] = state.q
         self._cp[K] = state.p

@@ -706,13 +706,16 @@ class Propagator:
             int(n_dup), int(n_gaps), max_dt, health, history, out,
         )
 
-    def _propagate_inplace(self, state, P, t, w, a, t_end: float, extrapolation_limit=None):
+    def _propagate_inplace(self, state, P, t, w, a, t_end: float, extrapolation_limit=None, cycle=None):
         """:meth:`propagate` ``(state, P, t, w, a, t_end, out=P, check_P=False)`` for an owner of ``P``
         (:class:`~eskf.filter.Filter`, per camera frame) that needs the new state only: one compiled
         call, no result object. ``t, w, a`` C-contiguous float64 (rows of the owner's buffer),
-        ``P`` C-contiguous. Returns ``(new_state, n_gaps)``, or ``None`` when the one-call path is
-        not active (then nothing happened: call :meth:`propagate`). Errors, gap reports and the
-        health check of the IMU block as :meth:`propagate`.
+        ``P`` C-contiguous. ``cycle = (call, args)``: that compiled call instead,
+        ``call(P, *args, t, w, a, q, bg, v, ba, p, fpar, ipar, t0, t_end, lim, out)``
+        (:func:`eskf._fast_filter.cycle_call`: the propagation and the owner's window step).
+        Returns ``(new_state, n_gaps)``, or ``None`` when the one-call path is not active (then
+        nothing happened: call :meth:`propagate`). Errors, gap reports and the health check of the
+        IMU block as :meth:`propagate`.
         """
         if self._fast is None:
             self._fast_params()
@@ -722,8 +725,12 @@ class Propagator:
         out = np.empty(mod.N_OUT)
         t0 = state.t
         lim = self.extrapolation_limit if extrapolation_limit is None else float(extrapolation_limit)
-        mod.propagate_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, P, self._fpar, self._ipar, t0,
-                           t_end, lim, out, P, True, _EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
+        if cycle is None:
+            mod.propagate_call(t, w, a, state.q, state.bg, state.v, state.ba, state.p, P, self._fpar, self._ipar,
+                               t0, t_end, lim, out, P, True, _EMPTY1, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2, _EMPTY3)
+        else:
+            cycle[0](P, *cycle[1], t, w, a, state.q, state.bg, state.v, state.ba, state.p, self._fpar, self._ipar,
+                     t0, t_end, lim, out)
         if out[0]:
             self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
         n_gaps = int(out[4])
