@@ -6,9 +6,10 @@ Usage::
 
 Camera cycle (what a VIO driver does per frame, :class:`eskf.Filter`): 10 single-sample
 ``feed_imu`` calls (one driver callback per IMU sample) and ``propagate_and_clone`` with a window
-of 30 clones, the oldest marginalised; and the same split into its parts (``feed_imu`` per sample,
-``propagate_to``, the clone alone, ``marginalize(0)`` alone, on a second filter with a window of
-31). GTSAM's bare interval (``10 × integrateMeasurement + predict``, NavState prepared outside the
+of 30 clones, the oldest marginalised (one compiled call; its share of the cycle is timed too);
+and the parts on their own (``feed_imu`` per sample, ``propagate_to`` with its result object,
+the clone alone at the filter time, ``marginalize(0)`` alone, on a second filter with a window
+of 31). GTSAM's bare interval (``10 × integrateMeasurement + predict``, NavState prepared outside the
 timing) is the reference: it has no clones at all.
 
 The VIO case of ``scripts/benchmark.py`` on its own (same stream, states, P and GTSAM setup, which
@@ -73,12 +74,16 @@ def cycle_bench(prop, traj, rec, R, calls, params, lean_in_of):
 
     def run_cycle():
         f = fresh(K)
-        t0 = time.perf_counter()
+        pc = time.perf_counter
+        t_all = pc()
+        t_pac = 0.0
         for tc, samples in zip(t_cams, feeds, strict=True):
             for t, w, a in samples:
                 f.feed_imu(t, w, a)
+            t0 = pc()
             f.propagate_and_clone(tc)
-        return (time.perf_counter() - t0) / calls * 1e6
+            t_pac += pc() - t0
+        return (pc() - t_all) / calls * 1e6, t_pac / calls * 1e6
 
     def run_parts():
         f = fresh(K + 1)  # room for the 31st clone before marginalize(0) takes it back to 30
@@ -103,11 +108,13 @@ def cycle_bench(prop, traj, rec, R, calls, params, lean_in_of):
 
     starts = [s0 + 10 * i for i in range(calls)]
     lean_in = lean_in_of(starts) if params is not None else None
-    T = {"cycle": [], "feed": [], "propagate_to": [], "clone": [], "marginalize": [], "gtsam_lean": []}
+    T = {"cycle": [], "cycle_pac": [], "feed": [], "propagate_to": [], "clone": [], "marginalize": [], "gtsam_lean": []}
     run_cycle()
     run_parts()
     for _ in range(R):
-        T["cycle"].append(run_cycle())
+        c, c_pac = run_cycle()
+        T["cycle"].append(c)
+        T["cycle_pac"].append(c_pac)
         a, b, c, d = run_parts()
         T["feed"].append(a)
         T["propagate_to"].append(b)
@@ -124,6 +131,7 @@ def cycle_bench(prop, traj, rec, R, calls, params, lean_in_of):
     print(f"camera cycle, 30 clones, medians of {R} repeats x {calls} cycles [µs]; this/GTSAM: ratio of the medians "
           "and, paired, the median of the per-repeat ratios")
     labels = {"cycle": "cycle: 10 x feed_imu(1 sample) + propagate_and_clone (oldest marginalised)",
+              "cycle_pac": "  of which propagate_and_clone (one compiled call: propagate, clone, marginalise)",
               "feed": "feed_imu, one sample", "propagate_to": "propagate_to (camera interval)",
               "clone": "clone (propagate_and_clone at the filter time)", "marginalize": "marginalize(0)",
               "gtsam_lean": "GTSAM 10 x integrateMeasurement + predict (bare)"}

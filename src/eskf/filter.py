@@ -889,20 +889,22 @@ class Filter:
         i0, i1 = self._b0 + plan.i0, self._b0 + plan.i1
         A = self._cov.array
         lim = self._extrapolation_limit(plan)
-        done = None
-        if lean:
-            inplace = getattr(self.propagator, "_propagate_inplace", None)
-            if inplace is not None:
-                done = inplace(self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t, lim, cycle)
-        if done is None:
-            res = self.propagator.propagate(
-                self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
-                extrapolation_limit=lim, out=A, check_P=False,
-            )
-            self._state, n_gaps = res.state, res.n_gaps
-        else:
+        done = res = None
+        bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
+        inplace = getattr(self.propagator, "_propagate_inplace", None)  # the one compiled call, no checks
+        if inplace is not None:
+            if lean:
+                done = inplace(self._state, A, bt, bw, ba, t, lim, cycle)
+            else:
+                res = inplace(self._state, A, bt, bw, ba, t, lim, result=True)
+        if done is not None:
             res = True
             self._state, n_gaps = done
+        else:
+            if res is None:
+                res = self.propagator.propagate(self._state, A, bt, bw, ba, t_end=t, extrapolation_limit=lim, out=A,
+                                                check_P=False)
+            self._state, n_gaps = res.state, res.n_gaps
         c = self._counters
         c.propagations += 1
         c.gaps += n_gaps

@@ -706,16 +706,18 @@ class Propagator:
             int(n_dup), int(n_gaps), max_dt, health, history, out,
         )
 
-    def _propagate_inplace(self, state, P, t, w, a, t_end: float, extrapolation_limit=None, cycle=None):
+    def _propagate_inplace(self, state, P, t, w, a, t_end: float, extrapolation_limit=None, cycle=None,
+                           result=False):
         """:meth:`propagate` ``(state, P, t, w, a, t_end, out=P, check_P=False)`` for an owner of ``P``
         (:class:`~eskf.filter.Filter`, per camera frame) that needs the new state only: one compiled
         call, no result object. ``t, w, a`` C-contiguous float64 (rows of the owner's buffer),
         ``P`` C-contiguous. ``cycle = (call, args)``: that compiled call instead,
         ``call(P, *args, t, w, a, q, bg, v, ba, p, fpar, ipar, t0, t_end, lim, out)``
         (:func:`eskf._fast_filter.cycle_call`: the propagation and the owner's window step).
-        Returns ``(new_state, n_gaps)``, or ``None`` when the one-call path is not active (then
-        nothing happened: call :meth:`propagate`). Errors, gap reports and the health check of the
-        IMU block as :meth:`propagate`.
+        Returns ``(new_state, n_gaps)`` (``result``: the :class:`PropagationResult` :meth:`propagate`
+        returns), or ``None`` when the one-call path is not active (then nothing happened: call
+        :meth:`propagate`). Errors, gap reports and the health check of the IMU block as
+        :meth:`propagate`.
         """
         if self._fast is None:
             self._fast_params()
@@ -736,12 +738,20 @@ class Propagator:
         n_gaps = int(out[4])
         if n_gaps:
             self._report_gaps(out[10:12], n_gaps, 0)
+        health = None
         if not out[6]:  # the IMU block's Cholesky failed: the eigenvalue check logs it
-            check_covariance(P[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
-                             where=f"after propagation to t={t_end!r} s", exact=True)
+            health = check_covariance(P[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
+                                      where=f"after propagation to t={t_end!r} s", exact=True)
         xs = out[mod.O_X:mod.O_X + 16]
         xs.setflags(write=False)
-        return NominalState._packed(xs, t_end, biases_of=state), n_gaps
+        new_state = NominalState._packed(xs, t_end, biases_of=state)
+        if not result:
+            return new_state, n_gaps
+        _, _, n_dup, n_used, _, _, _, M, max_dt, asym = out[:10].tolist()
+        if health is None:  # as _propagate_call
+            health = _HEALTH_PD if asym == 0.0 else CovarianceHealth(True, float("nan"), asym, ())
+        return _result(new_state, P, out[mod.O_PHI:mod.O_P0].reshape(IMU_DIM, IMU_DIM), int(n_used), int(M) - 1,
+                       int(n_dup), n_gaps, max_dt, health, None, out)
 
     def _fast_params(self):
         """The kernel's static arguments, or ``False`` when the reference loop must run."""
