@@ -67,23 +67,40 @@ def cycle_bench(prop, traj, rec, R, calls, params, lean_in_of):
              for i in range(calls)]
     pre = slice(s0 - 2, s0 + 3)
 
+    starts = [s0 + 10 * i for i in range(calls)]
+    lean_in = lean_in_of(starts) if params is not None else None
+    bias = gtsam.imuBias.ConstantBias() if params is not None else None
+
     def fresh(max_clones):
         f = Filter(prop, state0, P, clones, max_clones=max_clones)
         f.feed_imu(rec.t[pre], rec.omega_m[pre], rec.accel_m[pre])
         return f
 
+    frames = {"eskf": [], "gtsam": []}  # per camera frame, frame-interleaved with GTSAM's interval
+
     def run_cycle():
         f = fresh(K)
         pc = time.perf_counter
-        t_all = pc()
-        t_pac = 0.0
-        for tc, samples in zip(t_cams, feeds, strict=True):
+        t_all = t_pac = 0.0
+        for i, (tc, samples) in enumerate(zip(t_cams, feeds, strict=True)):
+            t0 = pc()
             for t, w, a in samples:
                 f.feed_imu(t, w, a)
-            t0 = pc()
+            t1 = pc()
             f.propagate_and_clone(tc)
-            t_pac += pc() - t0
-        return (pc() - t_all) / calls * 1e6, t_pac / calls * 1e6
+            t2 = pc()
+            t_all += t2 - t0
+            t_pac += t2 - t1
+            frames["eskf"].append((t2 - t0) * 1e6)
+            if lean_in is not None:  # the same frame's GTSAM interval right after: a pair per frame
+                ns, acc, om, dts = lean_in[starts[i]]
+                t3 = pc()
+                pim = gtsam.PreintegratedCombinedMeasurements(params, bias)  # as gtsam_lean_run, per interval
+                for k in range(10):
+                    pim.integrateMeasurement(acc[k], om[k], dts[k])
+                pim.predict(ns, bias)
+                frames["gtsam"].append((pc() - t3) * 1e6)
+        return t_all / calls * 1e6, t_pac / calls * 1e6
 
     def run_parts():
         f = fresh(K + 1)  # room for the 31st clone before marginalize(0) takes it back to 30
@@ -106,8 +123,9 @@ def cycle_bench(prop, traj, rec, R, calls, params, lean_in_of):
             tm += t4 - t3
         return tf / calls / 10 * 1e6, tp / calls * 1e6, tcl / calls * 1e6, tm / calls * 1e6
 
-    starts = [s0 + 10 * i for i in range(calls)]
-    lean_in = lean_in_of(starts) if params is not None else None
+    run_cycle()
+    frames["eskf"].clear()
+    frames["gtsam"].clear()
     T = {"cycle": [], "cycle_pac": [], "feed": [], "propagate_to": [], "clone": [], "marginalize": [], "gtsam_lean": []}
     run_cycle()
     run_parts()
@@ -138,6 +156,13 @@ def cycle_bench(prop, traj, rec, R, calls, params, lean_in_of):
     for k, v in med.items():
         ratio = "" if g is None else f"  this/GTSAM bare = {v / g:.2f} (paired {paired[k]:.2f})"
         print(f"  {labels[k]:75s} {v:8.1f} [{min(T[k]):.1f} .. {max(T[k]):.1f}]{ratio}")
+    if frames["gtsam"]:  # robust on a loaded machine: a preemption spoils one frame, not a repeat's mean
+        fe, fg = frames["eskf"], frames["gtsam"]
+        fr = statistics.median([a / b for a, b in zip(fe, fg, strict=True)])
+        print(f"  frame-interleaved ({len(fe)} frames, each eskf cycle followed by GTSAM's interval of the same "
+              f"frame): medians eskf {statistics.median(fe):.1f} µs, GTSAM bare {statistics.median(fg):.1f} µs, "
+              f"ratio {statistics.median(fe) / statistics.median(fg):.2f}, per-frame ratio median {fr:.2f}")
+        med["frame_ratio"] = fr
     return med
 
 

@@ -656,14 +656,16 @@ class Filter:
         if isinstance(t, _NUMBER):  # one sample: written straight into the buffer (the common driver call)
             tf = float(t)
             b1 = self._b1
-            if (b1 < self._cap and tf > self._t_newest  # newer than the newest (any, when empty)
-                    and type(omega_m) is np.ndarray and type(accel_m) is np.ndarray
-                    and omega_m.shape == (3,) and accel_m.shape == (3,)):
-                g0, g1, g2 = omega_m.tolist()
-                f0, f1, f2 = accel_m.tolist()
-                # finite (a NaN or ±inf makes the sum non-finite; a finite sum that overflows goes the
-                # general way, which checks element by element)
-                if math.isfinite(tf + g0 + g1 + g2 + f0 + f1 + f2):
+            if b1 < self._cap and tf > self._t_newest:  # newer than the newest (any, when empty)
+                try:  # two (3,) numeric arrays (anything else raises here and goes the general way)
+                    g0, g1, g2 = omega_m.tolist()
+                    f0, f1, f2 = accel_m.tolist()
+                    # finite (a NaN or ±inf makes the sum non-finite; a finite sum that overflows goes
+                    # the general way, which checks element by element)
+                    ok = math.isfinite(tf + g0 + g1 + g2 + f0 + f1 + f2)
+                except (AttributeError, TypeError, ValueError):
+                    ok = False
+                if ok:
                     j = 3 * b1
                     mw, ma = self._mw, self._ma
                     mw[j], mw[j + 1], mw[j + 2] = g0, g1, g2
@@ -1097,9 +1099,12 @@ class Filter:
         Notes
         -----
         ``P⁺ = P − W Wᵀ`` from the columns ``H`` touches, injection into the IMU state and all
-        clones at once, Γ reset (:mod:`eskf.update`). A non-finite residual or ``H`` raises
-        :class:`~eskf.errors.MeasurementError`, an ``R`` or ``S`` that is not symmetric positive
-        definite :class:`~eskf.errors.CovarianceError` (both ``ValueError``); the filter is then
+        clones at once, Γ reset (:mod:`eskf.update`); with ``covariance_form="cholesky"`` all of
+        it in one compiled call (:func:`eskf._fast_filter.update_call`, no BLAS), the numpy path
+        for ``"joseph"`` or a propagator with ``backend="reference"``. A non-finite residual or
+        ``H`` raises :class:`~eskf.errors.MeasurementError`, an ``R`` or ``S`` that is not
+        symmetric positive definite :class:`~eskf.errors.CovarianceError`, a non-finite
+        correction :class:`~eskf.errors.NonFiniteError` (all ``ValueError``); the filter is then
         unchanged.
         """
         p = self.chi2_probability if chi2_probability is _DEFAULT else chi2_probability
