@@ -246,3 +246,30 @@ def test_compiled_camera_frame_errors_leave_the_filter_unchanged(rec):
         filt.propagate_and_clone(float(rec.t[59]) + 0.01)
     np.testing.assert_array_equal(filt._cov.array, A)
     assert filt._cov.starts == starts and filt._cov.free == free and filt.clones == clones
+
+
+def test_single_sample_feeding_through_buffer_compaction_equals_bursts():
+    """Hundreds of single-sample calls with camera frames in between wrap the buffer arrays (rows
+    moved to the front in place): same buffer, counters and covariance as bursts."""
+    from eskf import FigureEightTrajectory, simulate_imu
+
+    rec = simulate_imu(FigureEightTrajectory(), LocalFrame(), 200.0, 3.0, noise=NOISE, rng=4)
+    prop = Propagator(LocalFrame(), NOISE)
+    single = Filter(prop, rec.truth.state(0), np.eye(15) * 1e-4, max_clones=4)
+    burst = Filter(prop, rec.truth.state(0), np.eye(15) * 1e-4, max_clones=4)
+    n = rec.t.shape[0] - 3
+    step = 10
+    for i in range(0, n - step, step):
+        for j in range(i, i + step):
+            single.feed_imu(float(rec.t[j]), rec.omega_m[j], rec.accel_m[j])
+        burst.feed_imu(rec.t[i:i + step], rec.omega_m[i:i + step], rec.accel_m[i:i + step])
+        tc = float(rec.t[i + step - 3]) + 1e-3
+        if i > 20:
+            single.propagate_and_clone(tc)
+            burst.propagate_and_clone(tc)
+    assert single.counters.buffered > 2 * 256  # the arrays wrapped at least twice
+    assert single._bt.shape == burst._bt.shape == (256,)  # compacted in place, never grown
+    for a, b in zip(single.buffer, burst.buffer, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert single.counters == burst.counters
+    np.testing.assert_array_equal(single.P, burst.P)

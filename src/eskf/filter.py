@@ -597,6 +597,17 @@ class Filter:
         self._ma = memoryview(self._ba).cast("B").cast("d")
         self._cap = self._bt.shape[0]
 
+    def _compact_buffer(self) -> int:
+        """Move the buffered rows to the front of the arrays in place (what :meth:`_append` does when
+        the rows fill less than half of them, without new arrays); returns the new end row."""
+        b0, b1 = self._b0, self._b1
+        n = b1 - b0
+        self._bt[:n] = self._bt[b0:b1]  # (numpy copies overlapping ranges correctly)
+        self._bw[:n] = self._bw[b0:b1]
+        self._ba[:n] = self._ba[b0:b1]
+        self._b0, self._b1 = 0, n
+        return n
+
     def _append(self, t: np.ndarray, u: np.ndarray) -> None:
         k = t.shape[0]
         n = self._b1 - self._b0
@@ -656,6 +667,8 @@ class Filter:
         if isinstance(t, _NUMBER):  # one sample: written straight into the buffer (the common driver call)
             tf = float(t)
             b1 = self._b1
+            if b1 == self._cap and 2 * (b1 - self._b0) <= b1:  # at the end of the arrays: move the rows to the front
+                b1 = self._compact_buffer()
             if b1 < self._cap and tf > self._t_newest:  # newer than the newest (any, when empty)
                 try:  # two (3,) numeric arrays (anything else raises here and goes the general way)
                     g0, g1, g2 = omega_m.tolist()
