@@ -161,7 +161,8 @@ def cycle_bench(prop, traj, rec, R, calls, params, lean_in_of):
         fr = statistics.median([a / b for a, b in zip(fe, fg, strict=True)])
         print(f"  frame-interleaved ({len(fe)} frames, each eskf cycle followed by GTSAM's interval of the same "
               f"frame): medians eskf {statistics.median(fe):.1f} µs, GTSAM bare {statistics.median(fg):.1f} µs, "
-              f"ratio {statistics.median(fe) / statistics.median(fg):.2f}, per-frame ratio median {fr:.2f}")
+              f"ratio {statistics.median(fe) / statistics.median(fg):.2f}, per-frame ratio median {fr:.2f}; "
+              f"means {statistics.fmean(fe):.1f} and {statistics.fmean(fg):.1f} µs")
         med["frame_ratio"] = fr
     return med
 

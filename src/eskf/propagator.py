@@ -733,13 +733,14 @@ class Propagator:
         else:
             cycle[0](P, *cycle[1], t, w, a, state.q, state.bg, state.v, state.ba, state.p, self._fpar, self._ipar,
                      t0, t_end, lim, out)
-        if out[0]:
+        status, _, n_dup, n_used, n_gaps, _, chol_ok, M, max_dt, asym = out[:10].tolist()
+        if status:
             self._call_failed(out, t, w, a, t0, t_end, extrapolation_limit)
-        n_gaps = int(out[4])
+        n_gaps = int(n_gaps)
         if n_gaps:
             self._report_gaps(out[10:12], n_gaps, 0)
         health = None
-        if not out[6]:  # the IMU block's Cholesky failed: the eigenvalue check logs it
+        if not chol_ok:  # the IMU block's Cholesky failed: the eigenvalue check logs it
             health = check_covariance(P[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
                                       where=f"after propagation to t={t_end!r} s", exact=True)
         xs = out[mod.O_X:mod.O_X + 16]
@@ -747,7 +748,6 @@ class Propagator:
         new_state = NominalState._packed(xs, t_end, biases_of=state)
         if not result:
             return new_state, n_gaps
-        _, _, n_dup, n_used, _, _, _, M, max_dt, asym = out[:10].tolist()
         if health is None:  # as _propagate_call
             health = _HEALTH_PD if asym == 0.0 else CovarianceHealth(True, float("nan"), asym, ())
         return _result(new_state, P, out[mod.O_PHI:mod.O_P0].reshape(IMU_DIM, IMU_DIM), int(n_used), int(M) - 1,
