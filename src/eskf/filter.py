@@ -1292,10 +1292,13 @@ class Filter:
         rows, rot, add = self._layout()
         K = len(self._clone_t)
         s = self._state
-        qbuf = np.empty((K + 1, 4))
-        qbuf[0] = s.q
-        qbuf[1:] = self._cq[:K]
-        vbuf = np.concatenate((s.bg, s.v, s.ba, s.p, self._cp[:K].reshape(-1)))
+        if thresh == -math.inf:  # the innovation only: nothing to inject into
+            qbuf, vbuf = np.empty((0, 4)), np.empty(0)
+        else:
+            qbuf = np.empty((K + 1, 4))
+            qbuf[0] = s.q
+            qbuf[1:] = self._cq[:K]
+            vbuf = np.concatenate((s.bg, s.v, s.ba, s.p, self._cp[:K].reshape(-1)))
         m = r.shape[0]
         S = np.empty((m, m))
         dx = np.empty(rows.shape[0])
