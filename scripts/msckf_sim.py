@@ -78,19 +78,21 @@ from eskf import (
     LocalFrame,
     NominalState,
     Propagator,
+    simulate_imu,
+)
+from eskf.errors import EskfError, MeasurementError
+from eskf.filter import Filter
+from eskf.montecarlo import average_nees_band
+from eskf.msckf import chi2_gate, compress, feature_measurement
+from eskf.quaternion import (
     quat_exp,
     quat_inverse,
     quat_log,
     quat_multiply,
     quat_to_rot,
     rot_to_quat,
-    simulate_imu,
     skew,
 )
-from eskf.errors import EskfError, MeasurementError
-from eskf.filter import Filter
-from eskf.montecarlo import average_nees_band
-from eskf.msckf import chi2_gate, compress, feature_measurement
 from eskf.update import Measurement
 
 NOISE = ImuNoise(

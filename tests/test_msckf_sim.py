@@ -17,7 +17,8 @@ import sys
 import numpy as np
 import pytest
 
-from eskf import FigureEightTrajectory, quat_exp, quat_multiply
+from eskf import FigureEightTrajectory
+from eskf.quaternion import quat_exp, quat_multiply
 
 SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "msckf_sim.py"
 
@@ -269,7 +270,7 @@ def test_observation_jacobians_are_blind_to_a_global_rotation_and_translation(ms
     """``H_pose N_clone + H_f N_f = 0`` for a global translation and a global rotation about any
     axis (gravity's included: the unobservable yaw; eskf.consistency's JPL forms), at any
     extrinsics: why the example may linearise the extrinsics at their current estimate under FEJ."""
-    from eskf import quat_to_rot, skew
+    from eskf.quaternion import quat_to_rot, skew
 
     cam = ms.PinholeCamera()
     rng = np.random.default_rng(40 + k)

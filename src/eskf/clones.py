@@ -74,7 +74,7 @@ def remove_clone(P, k: int) -> np.ndarray:
     return P[np.ix_(keep, keep)]
 
 
-_POSE_ROWS = np.r_[THETA.start:THETA.stop, P_.start:P_.stop]  # the IMU rows a clone copies: [δθ, p̃]
+_POSE_ROWS = np.r_[THETA.start:THETA.stop, P_.start:P_.stop].astype(np.int64)  # the IMU rows a clone copies: [δθ, p̃]
 
 
 class CovarianceBuffer:
@@ -268,6 +268,37 @@ class CovarianceBuffer:
         A[s:s + CLONE_DIM, s:s + CLONE_DIM] = 0.5 * (Pcc + Pcc.T)
         self.starts.append(s)
         self.version += 1
+        return s
+
+    def window_slots(self, clone: bool, k: int | None) -> tuple[int, int]:
+        """``(start of the new clone, start of the clone k to remove)`` that :meth:`add_clone` and
+        :meth:`remove` would use (-1: none); grows the array when no slot is free, nothing else
+        changes. A compiled call writes the entries, then :meth:`commit_window` records them."""
+        if clone and not self.free:  # as allocate(): pack the variables' padding first, else grow
+            if self.vars and self._unused() >= CLONE_DIM:
+                self.compact()
+            if not self.free:
+                self._grow(2 * self.n_slots)
+        return (self.free[-1] if clone else -1), (-1 if k is None else self.starts[k])
+
+    def commit_window(self, clone: bool, k: int | None) -> None:
+        """The table after the entries :meth:`window_slots` planned were written."""
+        if clone:
+            self.starts.append(self.free.pop())
+        if k is not None:
+            self.free.append(self.starts.pop(k))
+        self.version += 1
+
+    def window_step(self, clone: bool, k: int | None, window_call, *extra) -> int:
+        """:meth:`add_clone` (``clone``), then :meth:`remove` ``(k)`` (``k`` not ``None``, a logical
+        index ``>= 0``): the same entries, slots and table as those two, written by one compiled call
+        ``window_call(array, new start, removed start, pose rows, *extra)``
+        (:func:`eskf._fast_filter.window_call`; ``extra``: what the caller moves in the same call).
+        Returns the new clone's start (-1: none).
+        """
+        s, s_old = self.window_slots(clone, k)
+        window_call(self.array, s, s_old, _POSE_ROWS, *extra)
+        self.commit_window(clone, k)
         return s
 
     def remove(self, k: int) -> None:

@@ -119,6 +119,7 @@ from __future__ import annotations
 
 import logging
 import math
+from bisect import bisect_left, bisect_right
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
@@ -128,7 +129,7 @@ import numpy as np
 
 from ._checks import check_imu_finite, check_input_covariance, finite_time, imu_arrays
 from ._threads import single_threaded_blas
-from .clones import CovarianceBuffer
+from .clones import _POSE_ROWS, CovarianceBuffer
 from .errors import (
     ArgumentError,
     ArgumentTypeError,
@@ -137,6 +138,7 @@ from .errors import (
     CovarianceError,
     CoverageError,
     MeasurementError,
+    NonFiniteError,
     TimestampError,
 )
 from .propagator import SAMPLE_MODELS, PropagationResult, sample_stencil
@@ -160,7 +162,10 @@ from .update import (
     StackedUpdateResult,
     UpdateResult,
     _blas,
+    _check_measurement,
     _clone_pose,
+    _label,
+    _s_not_pd,
     apply_joseph,
     apply_update,
     chi2_threshold,
@@ -220,6 +225,18 @@ class _FilterStackedResult(StackedUpdateResult):
     def P(self, value) -> None:
         pass
 
+
+def _work(a: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """``a`` as a C-contiguous writable array of ``dtype`` (a copy only when it is not): one compiled
+    signature for the compiled update whatever the caller's arrays are."""
+    if a.dtype != dtype or not a.flags.c_contiguous or not a.flags.writeable:
+        return np.array(a, dtype=dtype, order="C")
+    return a
+
+
+_NO_POSE = (np.zeros(4), np.zeros(3))  # window_call's (q, p) when no clone is added
+for _a in _NO_POSE:
+    _a.setflags(write=False)  # read-only, as a state's arrays (one compiled signature)
 
 _RESULT_SLOTS = tuple(PropagationResult.__dict__[f.name] for f in fields(PropagationResult))
 _FILTER_OF = _FilterPropagationResult.__dict__["_filter"]
@@ -434,6 +451,8 @@ class Filter:
         slots = K + 8 if self.max_clones is None else max(K, self.max_clones + 1)
         self._cov = CovarianceBuffer(P, slots)
         self._col_cache: tuple[int, dict] = (-1, {})
+        self._layout_cache: tuple | None = None  # (version, rows, rot, add) of the compiled update
+        self._fast_update = _DEFAULT  # eskf._fast_filter once looked up (None: the numpy update)
         # clones in window order: times (lists) and poses (rows of arrays; grown on demand)
         self._clone_t: list[float] = [c.t for c in clones]
         self._clone_cam_t: list[float] = [c.t - self.time_offset for c in clones]
@@ -454,7 +473,21 @@ class Filter:
         self._ba = np.empty((256, 3))
         self._b0 = 0
         self._b1 = 0
+        self._t_newest = -math.inf  # newest buffered stamp, a float (the single-sample feed compares it)
+        self._buffer_views()
         self._warned_drop = False
+
+    def __getstate__(self):
+        # the buffer's memoryviews and the compiled module do not pickle: rebuilt on load
+        d = self.__dict__.copy()
+        for k in ("_mt", "_mw", "_ma", "_fast_update"):
+            d.pop(k, None)
+        return d
+
+    def __setstate__(self, d) -> None:
+        self.__dict__.update(d)
+        self._fast_update = _DEFAULT
+        self._buffer_views()
 
     def __repr__(self) -> str:
         span = self.buffer_span
@@ -910,6 +943,25 @@ class Filter:
     def _times(self):
         return self._bt[self._b0 : self._b1]
 
+    def _buffer_views(self) -> None:
+        """Flat float memoryviews of the buffer arrays: the single-sample feed writes its 7 values
+        through them (~0.6 µs less per sample than three numpy row assignments)."""
+        self._mt = memoryview(self._bt)
+        self._mw = memoryview(self._bw).cast("B").cast("d")
+        self._ma = memoryview(self._ba).cast("B").cast("d")
+        self._cap = self._bt.shape[0]
+
+    def _compact_buffer(self) -> int:
+        """Move the buffered rows to the front of the arrays in place (what :meth:`_append` does when
+        the rows fill less than half of them, without new arrays); returns the new end row."""
+        b0, b1 = self._b0, self._b1
+        n = b1 - b0
+        self._bt[:n] = self._bt[b0:b1]  # (numpy copies overlapping ranges correctly)
+        self._bw[:n] = self._bw[b0:b1]
+        self._ba[:n] = self._ba[b0:b1]
+        self._b0, self._b1 = 0, n
+        return n
+
     def _append(self, t: np.ndarray, u: np.ndarray) -> None:
         k = t.shape[0]
         n = self._b1 - self._b0
@@ -918,12 +970,17 @@ class Filter:
             new_cap = cap if n + k <= cap // 2 else max(2 * cap, 2 * (n + k))
             bt, bw, ba = np.empty(new_cap), np.empty((new_cap, 3)), np.empty((new_cap, 3))
             bt[:n], bw[:n], ba[:n] = self._view()
+            self._mt.release()
+            self._mw.release()
+            self._ma.release()
             self._bt, self._bw, self._ba, self._b0, self._b1 = bt, bw, ba, 0, n
+            self._buffer_views()
         b1 = self._b1
         self._bt[b1 : b1 + k] = t
         self._bw[b1 : b1 + k] = u[:, :3]
         self._ba[b1 : b1 + k] = u[:, 3:]
         self._b1 += k
+        self._t_newest = float(self._bt[self._b1 - 1])
 
     def _trim(self, k: int | None = None) -> None:
         """Drop the samples the stencil at the filter time no longer needs; ``k``: the last sample at
@@ -964,16 +1021,24 @@ class Filter:
         if isinstance(t, _NUMBER):  # one sample: written straight into the buffer (the common driver call)
             tf = float(t)
             b1 = self._b1
-            if (b1 < self._bt.shape[0] and (b1 == self._b0 or tf > self._bt[b1 - 1])
-                    and type(omega_m) is np.ndarray and type(accel_m) is np.ndarray
-                    and omega_m.shape == (3,) and accel_m.shape == (3,)):
-                g, f = omega_m.tolist(), accel_m.tolist()
-                # finite (a NaN or ±inf makes the sum non-finite; a finite sum that overflows goes the
-                # general way, which checks element by element)
-                if math.isfinite(tf + g[0] + g[1] + g[2] + f[0] + f[1] + f[2]):
-                    self._bw[b1] = omega_m
-                    self._ba[b1] = accel_m
-                    self._bt[b1] = tf
+            if b1 == self._cap and 2 * (b1 - self._b0) <= b1:  # at the end of the arrays: move the rows to the front
+                b1 = self._compact_buffer()
+            if b1 < self._cap and tf > self._t_newest:  # newer than the newest (any, when empty)
+                try:  # two (3,) numeric arrays (anything else raises here and goes the general way)
+                    g0, g1, g2 = omega_m.tolist()
+                    f0, f1, f2 = accel_m.tolist()
+                    # finite (a NaN or ±inf makes the sum non-finite; a finite sum that overflows goes
+                    # the general way, which checks element by element)
+                    ok = math.isfinite(tf + g0 + g1 + g2 + f0 + f1 + f2)
+                except (AttributeError, TypeError, ValueError):
+                    ok = False
+                if ok:
+                    j = 3 * b1
+                    mw, ma = self._mw, self._ma
+                    mw[j], mw[j + 1], mw[j + 2] = g0, g1, g2
+                    ma[j], ma[j + 1], ma[j + 2] = f0, f1, f2
+                    self._mt[b1] = tf
+                    self._t_newest = tf
                     self._b1 = b1 + 1
                     c = self._counters
                     c.received += 1
@@ -1049,27 +1114,31 @@ class Filter:
 
     # ------------------------------------------------------------------ coverage
     def _plan(self, t_target: float, strict: bool) -> _Plan:
-        """Which buffered samples a propagation from the filter time to ``t_target`` uses."""
-        t = self._times()
-        n = t.shape[0]
+        """Which buffered samples a propagation from the filter time to ``t_target`` uses.
+
+        Bisection over the buffer's memoryview (Python floats: ~2 µs less per camera frame than two
+        ``searchsorted`` calls and numpy scalars)."""
+        mt, b0, b1 = self._mt, self._b0, self._b1
+        n = b1 - b0
         t_f = self._state.t
         lim = self.extrapolation_limit
         if n == 0:
             raise CoverageError(f"the IMU buffer is empty; cannot propagate from {t_f!r} s to {t_target!r} s")
+        t_first, t_last = mt[b0], mt[b1 - 1]
         extrapolated = 0.0
-        k = int(t.searchsorted(t_f, side="right")) - 1
+        k = bisect_right(mt, t_f, b0, b1) - b0 - 1  # last sample at or before the filter time
         if k < 0:
-            before = float(t[0] - t_f)
+            before = t_first - t_f
             if before > lim:
                 raise CoverageError(
-                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; its oldest sample is {before:.6g} s after "
+                    f"IMU buffer covers [{t_first!r}, {t_last!r}] s; its oldest sample is {before:.6g} s after "
                     f"the filter time {t_f!r} s (extrapolation limit {lim} s)"
                 )
             extrapolated += before
             i0 = 0
         else:
             i0 = max(k - (self._need_before - 1), 0)
-        m = int(t.searchsorted(t_target, side="left"))  # first sample >= t_target
+        m = bisect_left(mt, t_target, b0, b1) - b0  # first sample >= t_target
         after = n - m
         short = False
         # Full stencil at the end, and (at the start of a stream, where the stencil is shifted
@@ -1080,22 +1149,22 @@ class Filter:
         elif after >= 1:
             if strict and self.lookahead == "require" and lim == 0.0:
                 raise CoverageError(
-                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; propagating to {t_target!r} s needs "
+                    f"IMU buffer covers [{t_first!r}, {t_last!r}] s; propagating to {t_target!r} s needs "
                     f"{i1 - m} sample(s) at or after it for the {self.propagator.sample_model} "
                     f"interpolation stencil, {after} buffered: feed more IMU first (can_propagate_to() "
                     "tells when), or construct the Filter with lookahead='allow'"
                 )
             short, i1 = True, n
         else:
-            beyond = float(t_target - t[-1])
+            beyond = t_target - t_last
             if beyond > lim:
                 raise CoverageError(
-                    f"IMU buffer covers [{float(t[0])!r}, {float(t[-1])!r}] s; cannot propagate to {t_target!r} s, "
+                    f"IMU buffer covers [{t_first!r}, {t_last!r}] s; cannot propagate to {t_target!r} s, "
                     f"{beyond:.6g} s beyond the newest sample (extrapolation limit {lim} s)"
                 )
             short, i1 = True, n
             extrapolated += beyond
-        k_end = m if m < n and t[m] == t_target else m - 1
+        k_end = m if m < n and mt[b0 + m] == t_target else m - 1
         return _Plan(i0, i1, short, extrapolated, k_end)
 
     def can_propagate_to(self, t: float) -> bool:
@@ -1163,8 +1232,13 @@ class Filter:
         _FILTER_OF.__set__(live, self)
         return live
 
-    def _propagate(self, t: float):
-        """:meth:`propagate_to` on the covariance array as it is (slots in any order)."""
+    def _propagate(self, t: float, lean: bool = False, cycle=None):
+        """:meth:`propagate_to` on the covariance array as it is (slots in any order).
+
+        ``lean``: the caller needs no result (:meth:`propagate_and_clone`): the propagator's
+        one-call path without a result object when it is active, with the compiled window step
+        ``cycle = (call, args)`` in the same call (see ``Propagator._propagate_inplace``). Returns
+        ``True`` when that path ran, else ``None``."""
         t_f = self._state.t
         if t < t_f:
             raise TimestampError(f"cannot propagate backwards: target {t!r} s is before the filter time {t_f!r} s")
@@ -1173,17 +1247,30 @@ class Filter:
         plan = self._plan(t, strict=True)
         i0, i1 = self._b0 + plan.i0, self._b0 + plan.i1
         A = self._cov.array
+        lim = self._extrapolation_limit(plan)
+        done = res = None
+        bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
+        # the one compiled call, no checks; not with FEJ/OC or IMU intrinsics (their own Φ)
+        inplace = getattr(self.propagator, "_propagate_inplace", None)
         if self._fej_on or self._intr_name is not None or self._intr_fixed is not None:
-            res = self._propagate_vio(t, i0, i1, self._extrapolation_limit(plan))
+            inplace = None
+            res = self._propagate_vio(t, i0, i1, lim)
+        if inplace is not None:
+            if lean:
+                done = inplace(self._state, A, bt, bw, ba, t, lim, cycle)
+            else:
+                res = inplace(self._state, A, bt, bw, ba, t, lim, result=True)
+        if done is not None:
+            res = True
+            self._state, n_gaps = done
         else:
-            res = self.propagator.propagate(
-                self._state, A, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t_end=t,
-                extrapolation_limit=self._extrapolation_limit(plan), out=A, check_P=False,
-            )
-        self._state = res.state
+            if res is None:
+                res = self.propagator.propagate(self._state, A, bt, bw, ba, t_end=t, extrapolation_limit=lim, out=A,
+                                                check_P=False)
+            self._state, n_gaps = res.state, res.n_gaps
         c = self._counters
         c.propagations += 1
-        c.gaps += res.n_gaps
+        c.gaps += n_gaps
         if plan.short:
             c.short_stencil += 1
         if plan.extrapolated > 0.0:
@@ -1302,12 +1389,6 @@ class Filter:
                 f"the window is full ({self.max_clones} clones): marginalize() one before cloning "
                 "(window_policy='error')"
             )
-        self._propagate(t_imu)
-        state = self._state
-        if self._td_name is None:
-            self._cov.add_clone()
-        else:
-            self._cov.add_clone_correlated(self._td_name, self._time_offset_jacobian(state))
         K = len(times)
         if K == self._cq.shape[0]:
             self._cq = np.concatenate([self._cq, np.zeros_like(self._cq)])
@@ -1315,6 +1396,36 @@ class Filter:
             if self._fej_on:
                 self._cq_fej = np.concatenate([self._cq_fej, np.zeros_like(self._cq_fej)])
                 self._cp_fej = np.concatenate([self._cp_fej, np.zeros_like(self._cp_fej)])
+        ff = self._compiled()
+        over = policy != "manual" and self.max_clones is not None and K + 1 > self.max_clones
+        drop = over and policy == "oldest" and K == self.max_clones
+        if ff is not None and (drop or not over):
+            # the camera frame in one compiled call: propagation, the clone and (a full window) the
+            # oldest marginalised, the same entries, slots and table as propagate, add_clone and
+            # marginalize(0)
+            cov = self._cov
+            k_old = 0 if drop else None
+            s_new, s_old = cov.window_slots(True, k_old)
+            wargs = (s_new, s_old, _POSE_ROWS, self._cq, self._cp, 0 if drop else -1, K)
+            if self._propagate(t_imu, lean=True, cycle=(ff.cycle_call, wargs)) is not True:
+                ff.window_call(cov.array, *wargs, self._state.q, self._state.p)  # no compiled propagation ran
+            cov.commit_window(True, k_old)
+            state = self._state
+            if drop:
+                times.pop(0)
+                self._clone_cam_t.pop(0)
+                self._counters.marginalized += 1
+            times.append(t_imu)
+            self._clone_cam_t.append(t_cam)
+            self._clones_cache = None
+            self._counters.clones_added += 1
+            return _clone_pose(t_imu, state.q, state.p)
+        self._propagate(t_imu)
+        state = self._state
+        if self._td_name is None:
+            self._cov.add_clone()
+        else:
+            self._cov.add_clone_correlated(self._td_name, self._time_offset_jacobian(state))
         self._cq[K] = state.q
         self._cp[K] = state.p
         if self._fej_on:
@@ -1397,12 +1508,16 @@ class Filter:
         if removed.q.flags.writeable:
             removed.q.setflags(write=False)
             removed.p.setflags(write=False)
-        self._cov.remove(k)
-        self._cq[k:K - 1] = self._cq[k + 1:K]
-        self._cp[k:K - 1] = self._cp[k + 1:K]
-        if self._fej_on:
-            self._cq_fej[k:K - 1] = self._cq_fej[k + 1:K]
-            self._cp_fej[k:K - 1] = self._cp_fej[k + 1:K]
+        ff = self._compiled()
+        if ff is not None:
+            self._cov.window_step(False, k, ff.window_call, self._cq, self._cp, k, K, _NO_POSE[0], _NO_POSE[1])
+        else:
+            self._cov.remove(k)
+            self._cq[k:K - 1] = self._cq[k + 1:K]
+            self._cp[k:K - 1] = self._cp[k + 1:K]
+            if self._fej_on:
+                self._cq_fej[k:K - 1] = self._cq_fej[k + 1:K]
+                self._cp_fej[k:K - 1] = self._cp_fej[k + 1:K]
         self._clone_t.pop(k)
         self._clone_cam_t.pop(k)
         self._clones_cache = None
@@ -1436,17 +1551,21 @@ class Filter:
         Notes
         -----
         ``P⁺ = P − W Wᵀ`` from the columns ``H`` touches, injection into the IMU state and all
-        clones at once, Γ reset (:mod:`eskf.update`). A non-finite residual or ``H`` raises
-        :class:`~eskf.errors.MeasurementError`, an ``R`` or ``S`` that is not symmetric positive
-        definite :class:`~eskf.errors.CovarianceError` (both ``ValueError``); the filter is then
+        clones at once, Γ reset (:mod:`eskf.update`); with ``covariance_form="cholesky"`` all of
+        it in one compiled call (:func:`eskf._fast_filter.update_call`, no BLAS), the numpy path
+        for ``"joseph"`` or a propagator with ``backend="reference"``. A non-finite residual or
+        ``H`` raises :class:`~eskf.errors.MeasurementError`, an ``R`` or ``S`` that is not
+        symmetric positive definite :class:`~eskf.errors.CovarianceError`, a non-finite
+        correction :class:`~eskf.errors.NonFiniteError` (all ``ValueError``); the filter is then
         unchanged.
         """
         p = self.chi2_probability if chi2_probability is _DEFAULT else chi2_probability
+        many = isinstance(hook, (list, tuple))
+        if self._compiled_update() is not None:  # no BLAS in it: no thread limit to take (~20-200 µs)
+            return self._update_many(hook, p) if many else self._update_one(hook, p)
         _blas()  # scipy's BLAS loaded before the limit is taken
         with single_threaded_blas():  # small products: threads cost far more than they bring (eskf._threads)
-            if isinstance(hook, (list, tuple)):
-                return self._update_many(hook, p)
-            return self._update_one(hook, p)
+            return self._update_many(hook, p) if many else self._update_one(hook, p)
 
     def _update_one(self, hook, p) -> UpdateResult:
         c = self._counters
@@ -1458,6 +1577,15 @@ class Filter:
         r, R = meas.residual, meas.R
         m = r.size
         cols, Hc = self._touched(meas.H, m, meas.name)
+        ff = self._compiled_update()
+        if ff is not None:
+            thresh = math.inf if p is None else chi2_threshold(p, m)
+            status, nis, S, dx = self._update_compiled(ff, cols, Hc, R, r, thresh, meas.name)
+            if status == ff.GATED:
+                c.gated += 1
+                return self._result(self._state, self.clones, False, True, nis, m, None, r, S, meas.name)
+            c.accepted += 1
+            return self._result(self._state, self.clones, True, False, nis, m, dx, r, S, meas.name)
         A = self._cov.array
         PHt, S, L = innovation(A, cols, Hc, R, r, meas.name)
         nis, z = nis_of(L, r)
@@ -1494,6 +1622,7 @@ class Filter:
         c = self._counters
         state, clones = self._state, self.clones
         A = self._cov.array
+        ff = self._compiled_update()
         items, keep = [], []
         for hook in hooks:
             c.updates += 1
@@ -1504,8 +1633,12 @@ class Filter:
                 continue
             m = meas.residual.size
             cols, Hc = self._touched(meas.H, m, meas.name)
-            PHt, S, L = innovation(A, cols, Hc, meas.R, meas.residual, meas.name)
-            nis = nis_of(L, meas.residual)[0]
+            if ff is not None:  # S and the NIS only (nothing changes)
+                PHt = None
+                _, nis, S, _ = self._update_compiled(ff, cols, Hc, meas.R, meas.residual, -math.inf, meas.name)
+            else:
+                PHt, S, L = innovation(A, cols, Hc, meas.R, meas.residual, meas.name)
+                nis = nis_of(L, meas.residual)[0]
             gated = p is not None and nis > chi2_threshold(p, m)
             items.append((meas, nis, S, gated))
             if gated:
@@ -1526,18 +1659,23 @@ class Filter:
                 Rs[row:row + m, row:row + m] = meas.R
                 row += m
             r = np.concatenate([k[0].residual for k in keep])
-            PHt = np.concatenate([k[3] for k in keep], axis=1) if len(keep) > 1 else keep[0][3]
-            S = Hs @ PHt[ucols] + Rs
-            try:
-                L = np.linalg.cholesky(0.5 * (S + S.T))
-            except np.linalg.LinAlgError:
-                raise CovarianceError(
-                    f"the stack of {len(keep)} accepted measurements: S = H P H^T + R is not positive definite"
-                ) from None
-            nis_all, z = nis_of(L, r)
-            dx = self._apply(A, PHt, L, z, ucols, Hs, Rs)
-            self._inject(dx)
-            dx_l = dx[self._cov.index()]
+            not_pd = f"the stack of {len(keep)} accepted measurements: S = H P H^T + R is not positive definite"
+            if ff is not None:
+                try:
+                    _, nis_all, _, dx_l = self._update_compiled(ff, ucols, Hs, Rs, r, math.inf, "stack")
+                except CovarianceError:
+                    raise CovarianceError(not_pd) from None
+            else:
+                PHt = np.concatenate([k[3] for k in keep], axis=1) if len(keep) > 1 else keep[0][3]
+                S = Hs @ PHt[ucols] + Rs
+                try:
+                    L = np.linalg.cholesky(0.5 * (S + S.T))
+                except np.linalg.LinAlgError:
+                    raise CovarianceError(not_pd) from None
+                nis_all, z = nis_of(L, r)
+                dx = self._apply(A, PHt, L, z, ucols, Hs, Rs)
+                self._inject(dx)
+                dx_l = dx[self._cov.index()]
         state, clones = self._state, self.clones
         results = tuple(
             self._result(state, clones, False, False, float("nan"), 0) if it is None
@@ -1548,6 +1686,83 @@ class Filter:
         res = _FilterStackedResult(results, state, None, clones, len(keep), nis_all, dof, dx_l)
         object.__setattr__(res, "_filter", self)
         return res
+
+    def _compiled(self):
+        """:mod:`eskf._fast_filter`, or ``None`` (the propagator's ``backend="reference"``, numba
+        missing, or a VIO state beyond IMU + clones: variables, FEJ/OC, IMU intrinsics kept as
+        constants): then the numpy code runs."""
+        if self._vars or self._fej_on or self._intr_fixed is not None:
+            return None
+        ff = self._fast_update
+        if ff is _DEFAULT:
+            ff = None
+            if getattr(self.propagator, "backend", "auto") != "reference":
+                try:
+                    from . import _fast_filter as ff
+                except ImportError:  # numba missing or broken: the numpy update
+                    ff = None
+            self._fast_update = ff
+        return ff
+
+    def _compiled_update(self):
+        """:mod:`eskf._fast_filter` for the ``"cholesky"`` form, or ``None``: the numpy update
+        (``covariance_form="joseph"``, see also :meth:`_compiled`)."""
+        return self._compiled() if self.covariance_form == "cholesky" else None
+
+    def _layout(self):
+        """``(rows, rot, add)`` of the compiled update for the current block table (cached per layout):
+        the physical row of every logical row, the rotation segments (the IMU's and every clone's
+        attitude, in the order of the quaternion buffer) and the additive segments ``[first column,
+        length, offset in the value buffer]`` (IMU ``bg, v, ba, p``; every clone's position)."""
+        cache = self._layout_cache
+        cov = self._cov
+        if cache is None or cache[0] != cov.version:
+            K = len(cov.starts)
+            first = IMU_DIM + CLONE_DIM * np.arange(K, dtype=np.int64)
+            rot = np.concatenate([np.zeros(1, dtype=np.int64), first])
+            add = np.empty((K + 1, 3), dtype=np.int64)
+            add[0] = (3, IMU_DIM - 3, 0)  # bg, v, ba, p: error columns 3..15 = value offsets 0..12
+            add[1:, 0] = first + 3
+            add[1:, 1] = 3
+            add[1:, 2] = IMU_DIM - 3 + 3 * np.arange(K)
+            cache = self._layout_cache = (cov.version, cov.index().astype(np.int64), rot, add)
+        return cache[1], cache[2], cache[3]
+
+    def _update_compiled(self, ff, cols, Hc, R, r, thresh, name):
+        """One update by :func:`eskf._fast_filter.update_call` (in place); ``(status, nis, S, dx)``
+        with ``dx`` in window order. Errors as the numpy path (the filter is then unchanged)."""
+        rows, rot, add = self._layout()
+        K = len(self._clone_t)
+        s = self._state
+        if thresh == -math.inf:  # the innovation only: nothing to inject into
+            qbuf, vbuf = np.empty((0, 4)), np.empty(0)
+        else:
+            qbuf = np.empty((K + 1, 4))
+            qbuf[0] = s.q
+            qbuf[1:] = self._cq[:K]
+            vbuf = np.concatenate((s.bg, s.v, s.ba, s.p, self._cp[:K].reshape(-1)))
+        m = r.shape[0]
+        S = np.empty((m, m))
+        dx = np.empty(rows.shape[0])
+        info = np.empty(ff.N_INFO)
+        ff.update_call(self._cov.array, rows, _work(cols, np.int64), _work(Hc), _work(R), _work(r), thresh,
+                       rot, add, qbuf, vbuf, S, dx, info)
+        status = int(info[0])
+        if status == ff.BAD_INPUT:
+            _check_measurement(r, Hc, R, name, cols)  # raises with the message
+            raise AssertionError("the compiled update's input check disagrees with eskf.update")
+        if status == ff.NOT_PD:
+            raise _s_not_pd(name, S)
+        if status == ff.NONFINITE:
+            raise NonFiniteError(f"{_label(name)}: the correction is not finite (P or R holds inf/NaN)")
+        if status == ff.OK:
+            v = vbuf
+            self._state = NominalState._trusted(qbuf[0], v[0:3], v[3:6], v[6:9], v[9:12], s.t)
+            if K:
+                self._cq[:K] = qbuf[1:]
+                self._cp[:K] = v[12:].reshape(K, 3)
+                self._clones_cache = None
+        return status, float(info[1]), S, dx
 
     def _apply(self, A, PHt, L, z, cols, Hc, R) -> np.ndarray:
         if self.covariance_form == "joseph":
