@@ -549,6 +549,7 @@ def _cmd_propagate(args) -> int:
 
     import numpy as np
 
+    from eskf._warmup import compile_in_parallel
     from eskf.config import load_config
     from eskf.errors import ConfigError, InputError
     from eskf.io._atomic import AtomicOutputs, check_outputs_distinct
@@ -591,6 +592,7 @@ def _cmd_propagate(args) -> int:
         prop = cfg.propagator()
     except ValueError as exc:
         raise ConfigError("<config>", str(exc), file=args.config) from None
+    compile_in_parallel(prop)  # a cold numba cache: compile on two cores (eskf._warmup)
     stream, fmt, time_unit = _open_stream(args.imu_file, cfg, args, strict=True)
 
     first_ns = None
