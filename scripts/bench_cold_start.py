@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/bench_cold_start.py [--dir DIR] [--repeat N] [--skip-ecef]
+    python scripts/bench_cold_start.py [--dir DIR] [--repeat N] [--skip-ecef] [--serial]
 
 Each repeat uses a fresh, empty numba cache directory (``NUMBA_CACHE_DIR``; the package's own
 ``__pycache__`` cache is not touched) and runs, as separate processes, with wall and CPU times:
@@ -17,13 +17,19 @@ Each repeat uses a fresh, empty numba cache directory (``NUMBA_CACHE_DIR``; the 
 The machine's load (1-minute average) is printed with each run: on a shared machine the figures
 are inflated, read them with it. The compile notice line (``eskf: compiling …``) of each cold run
 is checked to be there (and absent from the warm runs).
+
+The README command's cold run compiles on two cores (:mod:`eskf._warmup`: a child process compiles
+the closed-form kernel ``_run_local`` while the CLI compiles the rest). The CPU is reported as the
+CLI process's own and its children's (the child), whose maximum is the critical path; the cold run
+is checked to load ``_run_local`` from the cache (``NUMBA_DEBUG_CACHE``), i.e. not to compile it a
+second time. ``--serial`` adds, in each repeat, a cold run with ``ESKF_PARALLEL_COMPILE=0`` (the
+single-process compile), paired with the two-process one.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -36,17 +42,26 @@ EXE = Path(sys.executable).with_name("eskf")
 SIM = ROOT / "data" / "sim_figure8"
 
 
-def run(cmd: list[str], env: dict) -> tuple[float, float, str]:
-    """(wall [s], CPU of the child [s], stderr) of one process."""
-    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+# ``eskf ARGS`` (the console script: eskf.cli.console_main) that also reports its own CPU and its children's
+_WRAP = """import resource, sys
+from eskf.cli import console_main
+sys.argv[0] = "eskf"
+rc = console_main()
+s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+sys.stderr.write(f"\\n#cpu-split {s.ru_utime + s.ru_stime} {c.ru_utime + c.ru_stime}\\n")
+sys.exit(rc)
+"""
+
+
+def run(cmd: list[str], env: dict) -> tuple[float, float, float, str, str]:
+    """(wall [s], CPU of the CLI process [s], CPU of its children [s], stdout, stderr) of one run."""
     w0 = time.perf_counter()
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", _WRAP, *cmd[1:]], env=env, capture_output=True, text=True)
     wall = time.perf_counter() - w0
-    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"failed ({r.returncode}): {' '.join(cmd)}\n{r.stderr}")
-    cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
-    return wall, cpu, r.stderr
+    split = [ln for ln in r.stderr.splitlines() if ln.startswith("#cpu-split ")][-1].split()
+    return wall, float(split[1]), float(split[2]), r.stdout, r.stderr
 
 
 def ecef_recording(d: Path, env: dict) -> tuple[Path, Path]:
@@ -66,6 +81,8 @@ def main(argv=None) -> int:
     ap.add_argument("--dir", default=None, help="work directory (default: a temporary one)")
     ap.add_argument("--repeat", type=int, default=1, help="cold runs, each on a fresh cache (default 1)")
     ap.add_argument("--skip-ecef", action="store_true")
+    ap.add_argument("--serial", action="store_true",
+                    help="also a cold run with ESKF_PARALLEL_COMPILE=0 (single-process compile) per repeat")
     a = ap.parse_args(argv)
     d = Path(a.dir or tempfile.mkdtemp(prefix="eskf_cold_"))
     d.mkdir(parents=True, exist_ok=True)
@@ -83,19 +100,30 @@ def main(argv=None) -> int:
         cfg, rec = ecef_recording(d, env)
         ecef = [str(EXE), "propagate", str(rec / "imu0.csv"), "--config", str(cfg), "--init",
                 str(rec / "groundtruth.csv"), "--out", str(d / "e.tum"), "--covariance", str(d / "e_cov.npz")]
-    rows: dict[str, list[tuple[float, float, float]]] = {}
+    rows: dict[str, list[tuple[float, float, float, float]]] = {}
 
-    def timed(name: str, cmd: list[str], cache: Path, cold: bool) -> None:
-        env["NUMBA_CACHE_DIR"] = str(cache)
+    def timed(name: str, cmd: list[str], cache: Path, cold: bool, **extra: str) -> None:
+        run_env = dict(env, NUMBA_CACHE_DIR=str(cache), **extra)
+        check_hit = cold and extra.get("ESKF_PARALLEL_COMPILE") != "0" and cmd is readme
+        if check_hit:
+            run_env["NUMBA_DEBUG_CACHE"] = "1"  # numba prints its cache loads and saves
         load = os.getloadavg()[0]
-        wall, cpu, err = run(cmd, env)
+        wall, cpu, cpu_children, out, err = run(cmd, run_env)
         noticed = "eskf: compiling" in err
         if noticed != cold:
             print(f"  warning: compile notice {'missing' if cold else 'printed'} in {name}")
-        rows.setdefault(name, []).append((wall, cpu, load))
-        print(f"  {name:<34} wall {wall:6.2f} s  CPU {cpu:6.2f} s  (load {load:.1f})", flush=True)
+        if check_hit:
+            runs = [ln for ln in out.splitlines() if "_run_local-" in ln]
+            if not any("data loaded" in ln for ln in runs) or any("data saved" in ln for ln in runs):
+                print(f"  warning: {name}: _run_local was not loaded from the child's cache entry")
+        rows.setdefault(name, []).append((wall, cpu, cpu_children, load))
+        print(f"  {name:<40} wall {wall:6.2f} s  CPU {cpu:6.2f} s + children {cpu_children:6.2f} s  "
+              f"(load {load:.1f})", flush=True)
 
     for i in range(a.repeat):
+        if a.serial:
+            cache = Path(tempfile.mkdtemp(prefix="numba_cache_", dir=d))
+            timed("README command, cold, one process", readme, cache, True, ESKF_PARALLEL_COMPILE="0")
         cache = Path(tempfile.mkdtemp(prefix="numba_cache_", dir=d))
         print(f"repeat {i + 1}: fresh NUMBA_CACHE_DIR={cache}")
         timed("README command, cold cache", readme, cache, True)
@@ -104,11 +132,11 @@ def main(argv=None) -> int:
             timed("first ECEF run (after README)", ecef, cache, True)
             timed("ECEF run, warm", ecef, cache, False)
     print()
-    print("| run | wall [s] (median) | CPU [s] (median) | load (1-min avg) |")
-    print("|---|---:|---:|---:|")
+    print("| run | wall [s] (median) | CPU, CLI process [s] | CPU, child [s] | load (1-min avg) |")
+    print("|---|---:|---:|---:|---:|")
     for name, xs in rows.items():
-        print(f"| {name} | {statistics.median(x[0] for x in xs):.2f} | {statistics.median(x[1] for x in xs):.2f} | "
-              f"{', '.join(f'{x[2]:.1f}' for x in xs)} |")
+        med = [statistics.median(x[k] for x in xs) for k in range(3)]
+        print(f"| {name} | {med[0]:.2f} | {med[1]:.2f} | {med[2]:.2f} | {', '.join(f'{x[3]:.1f}' for x in xs)} |")
     return 0
 
 
