@@ -153,12 +153,32 @@ def test_no_child_for_a_warm_cache_ecef_or_opt_out(monkeypatch, tmp_path):
     assert started == []
 
 
+def test_forked_child_exit_codes():
+    assert _warmup._fork(lambda: None).wait(timeout=30) == 0
+
+    def fails():
+        raise RuntimeError("compile failed")
+
+    assert _warmup._fork(fails).wait(timeout=30) == 1
+    slow = _warmup._fork(lambda: time.sleep(60))
+    with pytest.raises(subprocess.TimeoutExpired):
+        slow.wait(timeout=0.2)
+    slow.kill()
+    assert slow.wait(timeout=30) == -signal.SIGKILL
+
+
+# a parent that starts a child (forked or a new interpreter) that would sleep for a minute
 _ORPHAN = """
 import sys, time
 from eskf import _warmup
-_warmup._CHILD_CODE = ("import sys, time; sys.path.insert(0, sys.argv[1]); from eskf._warmup import _die_with_parent; "
-                       "_die_with_parent(int(sys.argv[2])); print('armed', flush=True); time.sleep(60)")
-child = _warmup._start_child()
+if sys.argv[1] == "fork":
+    child = _warmup._fork(lambda: time.sleep(60))
+else:
+    _warmup._CHILD_CODE = ("import sys, time; sys.path.insert(0, sys.argv[1]); from eskf._warmup import _die_with_parent; "
+                           "_die_with_parent(int(sys.argv[2])); time.sleep(60)")
+    import threading
+    threading.Thread(target=time.sleep, args=(60,), daemon=True).start()  # a thread: no fork
+    child = _warmup._start_child()
 print(child.pid, flush=True)
 time.sleep(60)
 """
@@ -173,8 +193,9 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_child_dies_with_a_killed_parent():
-    parent = subprocess.Popen([sys.executable, "-c", _ORPHAN], stdout=subprocess.PIPE, text=True)
+@pytest.mark.parametrize("how", ["fork", "interpreter"])
+def test_child_dies_with_a_killed_parent(how):
+    parent = subprocess.Popen([sys.executable, "-c", _ORPHAN, how], stdout=subprocess.PIPE, text=True)
     try:
         pid = int(parent.stdout.readline())
         time.sleep(1.0)  # the child armed its death signal

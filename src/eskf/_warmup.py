@@ -7,9 +7,9 @@ rest in the text reader and writer (:mod:`eskf.io._fastio`), the call's preparat
 typing needs ``_run_local``'s. :func:`compile_in_parallel` splits that work in two when the cache
 holds neither ``propagate_call`` nor ``_run_local`` for the signatures the CLI uses:
 
-* one child Python process compiles ``_run_local`` into the numba cache (``cache=True``: the
-  cache directory of this process, ``NUMBA_CACHE_DIR`` included, since the child inherits the
-  environment);
+* one child process compiles ``_run_local`` into the numba cache (``cache=True``: the cache
+  directory of this process, ``NUMBA_CACHE_DIR`` included). On Linux it is a fork of this process
+  (numba and the kernels are imported already) when no other thread runs, else a new interpreter;
 * meanwhile this process compiles the other group (:data:`PARENT_GROUP`), then waits for the
   child. ``propagate_call``'s typing then finds ``_run_local`` in the cache (a load, not a second
   compile: the signature compiled by the child is the exact argument types ``propagate_call``
@@ -144,7 +144,16 @@ def compile_in_parallel(prop) -> None:
 
 
 def _start_child():
-    """The child process compiling ``_run_local`` (None if it cannot be started)."""
+    """The child compiling ``_run_local`` (None if it cannot be started): a fork of this process on
+    Linux when it runs no other thread (numba, numpy and the kernels' modules are already imported:
+    ~1 s less on the critical path than a new interpreter), else a new interpreter."""
+    import threading
+
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        try:
+            return _fork(_compile_child_group)
+        except OSError:
+            pass
     pkg_parent = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     try:
         return subprocess.Popen(
@@ -153,6 +162,59 @@ def _start_child():
         )
     except OSError:
         return None
+
+
+class _Forked:
+    """A forked child with the part of :class:`subprocess.Popen`'s interface used here."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.returncode = None
+
+    def poll(self):
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout=None):
+        import time
+
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if end is not None and time.monotonic() > end:
+                raise subprocess.TimeoutExpired("compile child", timeout)
+            time.sleep(0.02)
+        return self.returncode
+
+    def kill(self):
+        if self.returncode is None:
+            try:
+                os.kill(self.pid, 9)
+            except ProcessLookupError:  # pragma: no cover  (already ended)
+                pass
+
+
+def _fork(target) -> _Forked:
+    """Run ``target()`` in a forked child (stdio on ``/dev/null``, ends with this process); the child
+    exits with 0 when it returns, 1 when it raises, never returning into the caller's code."""
+    ppid = os.getpid()
+    pid = os.fork()
+    if pid:
+        return _Forked(pid)
+    code = 1
+    try:
+        null = os.open(os.devnull, os.O_RDWR)
+        for fd in (0, 1, 2):
+            os.dup2(null, fd)
+        _die_with_parent(ppid)
+        target()
+        code = 0
+    except BaseException:  # noqa: BLE001  (the parent compiles what the child did not)
+        pass
+    finally:
+        os._exit(code)
 
 
 def _die_with_parent(ppid: int) -> None:
@@ -181,8 +243,14 @@ def _die_with_parent(ppid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def _compile_child_group() -> None:
+    """Compile ``_run_local`` for the CLI's signature (into the numba cache)."""
+    key = ("eskf._fast", "_run_local")
+    _dispatcher(key).compile(signatures()[key])
+
+
 def _child_main() -> None:
-    """The child: compile ``_run_local`` for the CLI's signature into the numba cache, then exit."""
+    """The child as a new interpreter (no fork): :func:`_compile_child_group`, then exit."""
     _die_with_parent(int(sys.argv[2]))
     # numba's import-time BLAS probe imports scipy.linalg (~0.2 s here, on the critical path);
     # the kernel calls no BLAS (as the CLI's own import of numba, eskf.cli)
@@ -192,5 +260,4 @@ def _child_main() -> None:
     finally:
         if sys.modules.get("scipy.linalg", 0) is None:
             del sys.modules["scipy.linalg"]
-    key = ("eskf._fast", "_run_local")
-    _dispatcher(key).compile(signatures()[key])
+    _compile_child_group()
