@@ -19,12 +19,14 @@ import threading
 __all__ = ["CompileNotice", "describe"]
 
 # what compiles first, in the words of the notice, and roughly how long the first-run compile of
-# that path takes on the 2-core development machine (scripts/bench_cold_start.py: CPU seconds of
-# the cold runs; the I/O helpers compile first on a fresh cache, then the local-frame kernel)
+# that path takes on the 2-core development machine (scripts/bench_cold_start.py, quiet machine):
+# the CLI compiles the I/O helpers first on a fresh cache, with the local-frame kernel compiled in a
+# second process meanwhile (eskf._warmup); a library user's first propagation compiles the kernel
+# in one process; the generic kernel is a first ECEF run's
 _WHAT = {
-    "io": ("the text I/O and propagation kernels", 40),
-    "local": ("the propagation kernel", 35),
-    "generic": ("the generic propagation kernel (ECEF / WGS-84, taylorN, per-axis noise)", 30),
+    "io": ("the text I/O and propagation kernels", 15),
+    "local": ("the propagation kernel", 25),
+    "generic": ("the generic propagation kernel (ECEF / WGS-84, taylorN, per-axis noise)", 20),
 }
 
 
