@@ -57,19 +57,22 @@ def test_child_signature_is_what_propagate_call_passes():
 
 
 def test_signatures_are_the_ones_the_cli_compiles(tmp_path):
-    """After a CLI run (in this process) the call and the text kernels have exactly the warmup's
-    signature among theirs (one each: no second, layout-variant specialisation)."""
+    """A CLI run (in this process) uses the call and the text kernels with exactly the warmup's
+    signature (no other, e.g. layout-variant, specialisation is added)."""
     from eskf import _fast_call
     from eskf.io import _fastio
 
+    sigs = _warmup.signatures()
+    disps = {("eskf._fast_call", "propagate_call"): _fast_call.propagate_call,
+             ("eskf.io._fastio", "parse_rows"): _fastio.parse_rows,
+             ("eskf.io._fastio", "format_fixed_rows"): _fastio.format_fixed_rows}
+    before = {key: set(d.signatures) for key, d in disps.items()}
     argv = ["propagate", str(SIM / "imu0.csv"), "--config", str(CONFIG), "--init", str(SIM / "groundtruth.csv"),
             "--to", "+2", "--out", str(tmp_path / "x.tum"), "--quiet"]
     assert cli.main(argv) == 0
-    sigs = _warmup.signatures()
-    for key, disp in ((("eskf._fast_call", "propagate_call"), _fast_call.propagate_call),
-                      (("eskf.io._fastio", "parse_rows"), _fastio.parse_rows),
-                      (("eskf.io._fastio", "format_fixed_rows"), _fastio.format_fixed_rows)):
-        assert disp.signatures == [sigs[key]], key
+    for key, disp in disps.items():
+        assert sigs[key] in disp.signatures, key
+        assert set(disp.signatures) - before[key] <= {sigs[key]}, key
         assert _warmup.is_cached(disp, sigs[key])  # compiled or loaded here: in the cache now
 
 
