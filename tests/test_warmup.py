@@ -133,6 +133,20 @@ def test_interrupt_kills_the_child(cold, monkeypatch):
     assert children[0].returncode == -signal.SIGKILL
 
 
+def test_a_failing_parent_compile_does_not_stop_the_cli(cold, monkeypatch):
+    """A signature out of date (numba raises while compiling it): left to numba's compile on first use."""
+    children = cold("pass")
+
+    class Stale:
+        def compile(self, sig):
+            raise TypeError("no such signature")
+
+    monkeypatch.setattr(_warmup, "PARENT_GROUP", (("eskf.io._fastio", "parse_rows"),) * 2)
+    monkeypatch.setattr(_warmup, "_dispatcher", lambda key: Stale())
+    _warmup.compile_in_parallel(_prop())
+    assert children[0].returncode == 0
+
+
 def test_no_child_for_a_warm_cache_ecef_or_opt_out(monkeypatch, tmp_path):
     started = []
     monkeypatch.setattr(_warmup, "_start_child", lambda: started.append(1))

@@ -65,8 +65,8 @@ def signatures() -> dict:
     return {
         ("eskf._fast", "_run_local"): (A1, A2, A2, A2, A1, A1, A1, A1, A1, A2, A1, A1, A1, A1, i8, b1, i8,
                                        A2, A2, A2, A2, A3),
-        ("eskf._fast_call", "propagate_call"): (A1, A2, A2, R1, R1, R1, R1, R1, A2, A1, nt.Array(i8, 1, "C"),
-                                                f8, f8, f8, A1, A2, b1, A1, A2, A2, A2, A2, A3),
+        ("eskf._fast_call", "propagate_call"): (A1, A2, A2, R1, R1, R1, R1, R1, A2, A1, I1, f8,
+                                                 f8, f8, A1, A2, b1, A1, A2, A2, A2, A2, A3),
         ("eskf._fast_call", "_prepare"): (A1, A2, A2, f8, f8, f8, i8, f8, b1, A1),
         ("eskf._fast_call", "finish_call"): (A1, A2, A2, A2, A2, A1, A1, A1, A1, A2, b1),
         ("eskf._fast_call", "_pack"): (R1, R1, R1, R1, R1, A1),
@@ -122,16 +122,20 @@ def compile_in_parallel(prop) -> None:
             return
     except Exception:  # the propagation reports it
         return
-    sigs = signatures()
-    run_local = ("eskf._fast", "_run_local")
-    if is_cached(_dispatcher(("eskf._fast_call", "propagate_call")), sigs[("eskf._fast_call", "propagate_call")]):
-        return
-    if is_cached(_dispatcher(run_local), sigs[run_local]):
+    try:
+        sigs = signatures()
+        call, run_local = ("eskf._fast_call", "propagate_call"), ("eskf._fast", "_run_local")
+        if is_cached(_dispatcher(call), sigs[call]) or is_cached(_dispatcher(run_local), sigs[run_local]):
+            return
+    except Exception:  # numba's types differ: numba's own compile on first use
         return
     child = _start_child()
     try:
         for key in PARENT_GROUP:
-            _dispatcher(key).compile(sigs[key])
+            try:
+                _dispatcher(key).compile(sigs[key])
+            except Exception:  # e.g. a signature out of date: compiled (or reported) on first use
+                pass
         if child is not None:
             try:
                 child.wait(timeout=TIMEOUT_S)
