@@ -261,6 +261,9 @@ def _cmd_propagate(args) -> int:
     rerun_mod = _check_options(args)
     _check_files(args)
     cfg, prop = _load_config(args)
+    from eskf._warmup import compile_in_parallel
+
+    compile_in_parallel(prop)  # a cold numba cache: compile on two cores (eskf._warmup)
     stream, fmt, time_unit = _open_stream(args.imu_file, cfg, args, strict=True)
     t0_ns, t1_ns, first_ns = _time_span(args, stream)
     state0, init_src, truth, bias_est = _initial_state(args, cfg, stream, t0_ns, time_unit)
