@@ -784,3 +784,65 @@ def test_projection_jacobians_central_differences(model, where):
     np.testing.assert_allclose(project(plain, p)[0], [458.6 * s * x + 367.2, 457.3 * s * y + 248.4], rtol=1e-12)
     with pytest.raises(ArgumentError, match="Z > 0"):
         project(intr, [0.0, 0.0, -1.0])
+
+
+# ------------------------------------------------------------------ FEJ / OC on the bare propagator
+@pytest.mark.parametrize("backend", ["reference", "auto"])
+@pytest.mark.parametrize("lin", ["fej", "oc"])
+def test_propagator_linearization_option_matches_brute_force_and_the_filter(lin, backend):
+    """``Propagator.propagate(..., linearization=, first_estimate=)``: Φ' from the independently
+    tested transition of :mod:`eskf.consistency`, applied to the IMU rows of the full matrix (clones
+    untouched but through the cross-covariance), the same as a Filter's FEJ/OC propagation."""
+    prop = Propagator(FRAME, NOISE, backend=backend)
+    s0 = _initial("random")
+    # a first estimate that differs from the estimate (as after an update)
+    fe = NominalState(q=o.qmul(o.qexp(np.array([2e-3, -1e-3, 3e-3])), s0.q), bg=s0.bg, v=s0.v + 0.03,
+                      ba=s0.ba, p=s0.p - 0.05, t=s0.t)
+    n = 15 + 12
+    P = _spd(n, np.random.default_rng(5)) * 1e-3
+    t1 = 0.23
+    ref = Propagator(FRAME, NOISE, backend="reference").propagate(s0, P[:15, :15].copy(), REC.t, REC.omega_m,
+                                                                   REC.accel_m, t_end=t1)
+    Phi = (cs.fej_transition(ref.Phi, fe, ref.state, G, t1 - s0.t) if lin == "fej"
+           else cs.oc_transition(ref.Phi, fe, ref.state, G))
+    F = np.eye(n)
+    F[:15, :15] = Phi
+    Q = np.zeros((n, n))
+    Q[:15, :15] = ref.Qd
+    brute = F @ P @ F.T + Q
+    res = prop.propagate(s0, P, REC.t, REC.omega_m, REC.accel_m, t_end=t1, linearization=lin, first_estimate=fe)
+    np.testing.assert_allclose(res.P, brute, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(res.Phi, Phi, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(res.P[15:, 15:], P[15:, 15:])
+    np.testing.assert_allclose(res.state.p, ref.state.p, rtol=0, atol=1e-9)
+    # in place, and the Filter's FEJ/OC propagation from the same first estimate agrees
+    A = P.copy()
+    res2 = prop.propagate(s0, A, REC.t, REC.omega_m, REC.accel_m, t_end=t1, linearization=lin, first_estimate=fe,
+                          out=A)
+    assert res2.P is A
+    np.testing.assert_allclose(A, res.P, rtol=0, atol=0)
+    f = Filter(Propagator(FRAME, NOISE, backend="reference"), fe, P[:15, :15], linearization=lin)
+    f.feed_imu(REC.t, REC.omega_m, REC.accel_m)
+    f.propagate_to(t1)
+    g = prop.propagate(fe, P[:15, :15], REC.t, REC.omega_m, REC.accel_m, t_end=t1, linearization=lin,
+                       first_estimate=fe)
+    np.testing.assert_allclose(f.P, g.P, rtol=1e-9, atol=1e-15)
+
+
+def test_propagator_linearization_option_errors():
+    prop = Propagator(FRAME, NOISE, backend="reference")
+    s0 = REC.truth.state(0)
+    with pytest.raises(ArgumentError, match="first_estimate"):
+        prop.propagate(s0, P0, REC.t, REC.omega_m, REC.accel_m, t_end=0.1, linearization="fej")
+    with pytest.raises(ArgumentError, match="linearization"):
+        prop.propagate(s0, P0, REC.t, REC.omega_m, REC.accel_m, t_end=0.1, linearization="FEJ", first_estimate=s0)
+    with pytest.raises(ArgumentError, match="return_history"):
+        prop.propagate(s0, P0, REC.t, REC.omega_m, REC.accel_m, t_end=0.1, linearization="oc", first_estimate=s0,
+                       return_history=True)
+    later = NominalState(q=s0.q, bg=s0.bg, v=s0.v, ba=s0.ba, p=s0.p, t=s0.t + 0.01)
+    with pytest.raises(ArgumentError, match="first_estimate is at"):
+        prop.propagate(s0, P0, REC.t, REC.omega_m, REC.accel_m, t_end=0.1, linearization="oc", first_estimate=later)
+    with pytest.raises(ArgumentError, match="non-rotating"):
+        Propagator(EcefFrame(), NOISE, backend="reference").propagate(
+            NominalState.identity(), P0, REC.t, REC.omega_m, REC.accel_m, t_end=0.1, linearization="fej",
+            first_estimate=NominalState.identity())

@@ -255,3 +255,40 @@ def oc_measurement_jacobian(H_pose, q_null, p_null, p_f, g_G):
                         skew(np.asarray(p_f, float) - np.asarray(p_null, float)) @ g])
     H_oc = H - np.outer(H @ u, u) / float(u @ u)
     return H_oc, -H_oc[:, 3:6].copy()
+
+
+#: Linearisation points of a propagation (:class:`eskf.filter.Filter` and
+#: :meth:`eskf.propagator.Propagator.propagate` take them as ``linearization=``).
+LINEARIZATIONS = ("standard", "fej", "oc")
+
+
+def linearized_transition(linearization: str, Phi, first_estimate_k, estimate_k1, g_G, dt: float) -> np.ndarray:
+    """The IMU transition over one propagation at the chosen linearisation point.
+
+    Parameters
+    ----------
+    linearization : {"standard", "fej", "oc"}
+        ``"standard"``: ``Phi`` as it is; ``"fej"``: :func:`fej_transition`; ``"oc"``:
+        :func:`oc_transition` (null state ``first_estimate_k``).
+    Phi : array_like (15, 15)
+        Transition of the call at the current estimates.
+    first_estimate_k : NominalState
+        First estimate of the state at the start of the call (the propagated value before any update).
+    estimate_k1 : NominalState
+        Propagated estimate at the end of the call.
+    g_G : array_like (3,) or frame model
+        Gravity [m/s²] (a non-rotating, constant-gravity frame).
+    dt : float
+        Span of the call [s].
+
+    Returns
+    -------
+    ndarray (15, 15)
+    """
+    if linearization == "standard":
+        return _phi(Phi)
+    if linearization == "fej":
+        return fej_transition(Phi, first_estimate_k, estimate_k1, g_G, dt)
+    if linearization == "oc":
+        return oc_transition(Phi, first_estimate_k, estimate_k1, g_G)
+    raise ArgumentError(f"linearization must be one of {LINEARIZATIONS}, got {linearization!r}")

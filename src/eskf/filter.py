@@ -130,6 +130,7 @@ import numpy as np
 from ._checks import check_imu_finite, check_input_covariance, finite_time, imu_arrays
 from ._threads import single_threaded_blas
 from .clones import _POSE_ROWS, CovarianceBuffer
+from .consistency import LINEARIZATIONS as _LINEARIZATIONS
 from .errors import (
     ArgumentError,
     ArgumentTypeError,
@@ -186,7 +187,7 @@ LOOKAHEAD_POLICIES = ("require", "allow")
 _DEFAULT = object()
 WINDOW_POLICIES = ("oldest", "error", "manual")
 #: ``linearization`` options of :class:`Filter` (see "Linearisation" in the module docstring).
-LINEARIZATIONS = ("standard", "fej", "oc")
+LINEARIZATIONS = _LINEARIZATIONS
 
 
 class _FilterPropagationResult(PropagationResult):
@@ -1311,14 +1312,10 @@ class Filter:
             if augmented:
                 Phi_xi = Phi_a[:IMU_DIM, IMU_DIM:]
                 iota = self._cov.vars[self._intr_name][0]
-        if self.linearization == "fej":
-            from .consistency import fej_transition
+        if self._fej_on:
+            from .consistency import linearized_transition
 
-            Phi = fej_transition(Phi, self._imu_fej, state1, self._g_lin, t - state0.t)
-        elif self.linearization == "oc":
-            from .consistency import oc_transition
-
-            Phi = oc_transition(Phi, self._imu_fej, state1, self._g_lin)
+            Phi = linearized_transition(self.linearization, Phi, self._imu_fej, state1, self._g_lin, t - state0.t)
         with single_threaded_blas():
             apply_imu_transition(A, Phi, Qd, Phi_xi, iota)
         self._imu_fej = state1

@@ -583,7 +583,7 @@ class Propagator:
     # ------------------------------------------------------------- propagation
     def propagate(
         self, state: NominalState, P, t, omega_m, accel_m, t_end=None, return_history=False, extrapolation_limit=None,
-        out=None, check_P: bool = True,
+        out=None, check_P: bool = True, linearization: str = "standard", first_estimate=None,
     ):
         """Propagate nominal state and covariance from ``state.t`` to ``t_end``.
 
@@ -618,6 +618,18 @@ class Propagator:
             columns (the clone block stays as it is: no copy of the whole matrix, which is most of
             the cost of a short call with many clones). Default: a new array. ``result.P`` is
             ``out``. On an error nothing is written.
+        linearization : {"standard", "fej", "oc"}, default "standard"
+            Linearisation point of the covariance transition (:mod:`eskf.consistency`):
+            ``"standard"``, the current estimates; ``"fej"`` (OpenVINS), ``Φ`` in closed form
+            between ``first_estimate`` at the start and the propagated estimate at the end
+            (:func:`~eskf.consistency.fej_transition`); ``"oc"`` (msckf_vio),
+            :func:`~eskf.consistency.oc_transition` with ``first_estimate`` as the null state.
+            Only for a non-rotating frame with constant gravity (:class:`~eskf.frames.LocalFrame`);
+            ``Qd`` is the call's own; not with ``return_history``. :class:`~eskf.filter.Filter`
+            keeps the first estimates itself (``Filter(linearization=...)``); a user of the bare
+            propagator passes the previous call's propagated state (before its updates).
+        first_estimate : NominalState, optional
+            First estimate of the IMU state at ``state.t``, required unless ``"standard"``.
 
         Returns
         -------
@@ -632,6 +644,9 @@ class Propagator:
         """
         if not isinstance(state, NominalState):
             raise ArgumentError(f"state must be a NominalState, got {type(state).__name__}")
+        if linearization != "standard":
+            return self._propagate_linearized(state, P, t, omega_m, accel_m, t_end, return_history,
+                                              extrapolation_limit, out, check_P, linearization, first_estimate)
         if t_end is not None:
             t_end = finite_time(t_end, "t_end")
         P = np.asarray(P, dtype=float)
@@ -815,6 +830,51 @@ class Propagator:
             health = _HEALTH_PD if asym == 0.0 else CovarianceHealth(True, float("nan"), asym, ())
         return _result(new_state, P, out[mod.O_PHI:mod.O_P0].reshape(IMU_DIM, IMU_DIM), int(n_used), int(M) - 1,
                        int(n_dup), n_gaps, max_dt, health, None, out)
+
+    def _propagate_linearized(self, state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit,
+                              out, check_P, linearization, first_estimate):
+        """:meth:`propagate` with ``linearization="fej"|"oc"``: the IMU block is propagated as
+        usual for ``Φ``, ``Qd`` and the new state, ``Φ`` is replaced by the transition at the first
+        estimates, and ``P ← Φ' P Φ'ᵀ + Qd`` on the IMU rows and columns (clones untouched)."""
+        from .consistency import LINEARIZATIONS, _gravity_of, linearized_transition
+        from .vio_propagation import apply_imu_transition
+
+        if linearization not in LINEARIZATIONS:
+            raise ArgumentError(f"linearization must be one of {LINEARIZATIONS}, got {linearization!r}")
+        if not isinstance(first_estimate, NominalState):
+            raise ArgumentError(f"linearization={linearization!r} needs first_estimate, the NominalState at "
+                                f"state.t the previous propagation ended with; got {type(first_estimate).__name__}")
+        if first_estimate.t != state.t:
+            raise ArgumentError(f"first_estimate is at t={first_estimate.t!r} s, state at t={state.t!r} s")
+        if return_history:
+            raise ArgumentError(f"return_history is not available with linearization={linearization!r}")
+        g_G = _gravity_of(self.frame)  # non-rotating, constant gravity (else ArgumentError)
+        P = np.asarray(P, dtype=float)
+        shape = P.shape
+        if len(shape) != 2 or shape[0] != shape[1] or shape[0] < IMU_DIM:
+            raise ArgumentError(f"P must be square, at least 15 x 15, got shape {shape}")
+        if out is not None:
+            _check_out(out, shape)
+        in_asym = 0.0
+        if check_P:
+            in_asym = check_input_covariance(P, "P", self.psd_tolerance)
+            if in_asym:
+                P = 0.5 * (P + P.T)
+        res = self.propagate(state, np.ascontiguousarray(P[:IMU_DIM, :IMU_DIM]), t, omega_m, accel_m, t_end=t_end,
+                             extrapolation_limit=extrapolation_limit, check_P=False)
+        Phi = linearized_transition(linearization, res.Phi, first_estimate, res.state, g_G, res.state.t - state.t)
+        Qd = np.array(res.Qd)
+        A = P.copy() if out is None else out
+        if A is not P:
+            A[...] = P
+        with single_threaded_blas():
+            apply_imu_transition(A, Phi, Qd)
+        health = check_covariance(A[:IMU_DIM, :IMU_DIM], tol=self.psd_tolerance,
+                                  where=f"after propagation to t={res.state.t!r} s", exact=False)
+        if in_asym:
+            health = replace(health, input_asymmetry=in_asym)
+        return _result(res.state, A, Phi, res.n_samples_used, res.n_steps, res.n_duplicates, res.n_gaps,
+                       res.max_dt, health, None, Qd)
 
     def _fast_params(self) -> KernelParams | bool:
         """The kernel's static arguments (:class:`KernelParams`), or ``False`` when the reference
