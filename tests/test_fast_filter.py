@@ -273,3 +273,109 @@ def test_single_sample_feeding_through_buffer_compaction_equals_bursts():
         np.testing.assert_array_equal(a, b)
     assert single.counters == burst.counters
     np.testing.assert_array_equal(single.P, burst.P)
+
+
+def test_compiled_bisection_is_pythons():
+    """frame_call's sample plan bisects as bisect_right / bisect_left (ties, ends, sub-ranges)."""
+    from bisect import bisect_left, bisect_right
+
+    from eskf._fast_filter import _bisect
+
+    bt = np.array([0.0, 0.1, 0.1, 0.2, 0.3, 0.3, 0.3, 0.5])
+    for b0, b1 in ((0, 8), (2, 6), (3, 3), (7, 8)):
+        for x in (-1.0, 0.0, 0.1, 0.15, 0.3, 0.5, 0.6):
+            assert _bisect.py_func(bt, b0, b1, x, True) == bisect_right(bt.tolist(), x, b0, b1)
+            assert _bisect.py_func(bt, b0, b1, x, False) == bisect_left(bt.tolist(), x, b0, b1)
+
+
+def _two(rec, n=None, **kw):
+    """A filter whose camera frames take frame_call (the plan compiled) and its twin on the
+    general path (Filter._plan + cycle_call), fed the same samples."""
+    P0 = np.diag(np.r_[np.full(3, 1e-5), np.full(3, 1e-6), np.full(3, 1e-3), np.full(3, 1e-4), np.full(3, 1e-4)])
+    prop = Propagator(LocalFrame(), NOISE, **kw.pop("prop", {}))
+    fast = Filter(prop, rec.truth.state(0), P0, **kw)
+    ref = Filter(prop, rec.truth.state(0), P0, **kw)
+    ref._frame_compiled = lambda *a: False
+    sl = slice(0, n)
+    for f in (fast, ref):
+        f.feed_imu(rec.t[sl], rec.omega_m[sl], rec.accel_m[sl])
+    return fast, ref
+
+
+def _same_filters(fast, ref):
+    assert fast.t == ref.t and fast.window == ref.window and fast.counters == ref.counters
+    for name in ("q", "bg", "v", "ba", "p"):
+        np.testing.assert_allclose(getattr(fast.state, name), getattr(ref.state, name), rtol=1e-12, atol=1e-15)
+    A, B = fast._cov.logical(), ref._cov.logical()
+    d = np.sqrt(np.outer(np.diag(B), np.diag(B)))
+    assert np.abs((A - B) / d).max() <= 1e-12
+    for x, y in zip(fast.clones, ref.clones, strict=True):
+        np.testing.assert_allclose(x.q, y.q, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(x.p, y.p, rtol=1e-12, atol=1e-15)
+    for a, b in zip(fast.buffer, ref.buffer, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("case", ["common", "lookahead", "extrapolate", "gaps"])
+def test_compiled_frame_plan_equals_the_general_path(rec, case):
+    """propagate_and_clone with the sample plan inside the compiled call (frame_call) = the
+    general path (Filter._plan in Python, then cycle_call): state, covariance (≤ 1e-12 relative),
+    clones, buffer trim and counters, frame by frame — also where frame_call hands over to the
+    general path (a short stencil at the buffer's end, extrapolation) and with gaps reported."""
+    t, w, a = rec.t, rec.omega_m, rec.accel_m
+    kw = {"common": {}, "lookahead": {"lookahead": "allow"}, "extrapolate": {"extrapolation_limit": 0.02},
+          "gaps": {"prop": {"gap_threshold": 0.007, "gap_policy": "warn"}}}[case]
+    if case == "gaps":  # every 7th sample missing: each interval has a gap (> 1.4 × 5 ms)
+        keep = np.ones(t.shape[0], dtype=bool)
+        keep[3::7] = False
+        rec = type("R", (), {"t": t[keep], "omega_m": w[keep], "accel_m": a[keep], "truth": rec.truth})
+    fast, ref = _two(rec, n=12, max_clones=3, **kw)
+    ran = []
+    for k in range(12):
+        end = 12 + 4 * k
+        for f in (fast, ref):
+            f.feed_imu(rec.t[end:end + 4], rec.omega_m[end:end + 4], rec.accel_m[end:end + 4])
+        newest = float(rec.t[end + 3])
+        tc = float(rec.t[end]) + 0.0013  # the full stencil is buffered: frame_call's own plan
+        if case in ("lookahead", "extrapolate") and k % 3 == 2:  # a short stencil, or beyond the buffer
+            tc = newest - 0.001 if case == "lookahead" else newest + 0.004
+        if not tc > fast.t:
+            continue
+        fast.propagate_and_clone(tc)
+        ref.propagate_and_clone(tc)
+        _same_filters(fast, ref)
+        ran.append(fast._xs[0] is fast.state)  # frame_call made the state (else: handed over)
+    assert sum(ran) >= 6 and ref._xs[0] is None
+    c = fast.counters
+    assert {"common": True, "lookahead": c.short_stencil > 0, "extrapolate": c.extrapolations > 0,
+            "gaps": c.gaps > 0}[case]
+
+
+def test_compiled_frame_errors_are_the_general_paths(rec):
+    """A gap with gap_policy="error", a frame beyond the buffer, and one before the filter time
+    raise at propagate_and_clone the general path's error, and leave the filter unchanged."""
+    from eskf import CoverageError, TimestampError
+
+    keep = np.ones(rec.t.shape[0], dtype=bool)
+    keep[30:33] = False  # a 20 ms hole
+    fast, ref = _two(rec, n=60, max_clones=3, prop={"gap_threshold": 0.012, "gap_policy": "error"})
+    for f in (fast, ref):
+        f.propagate_and_clone(0.05)
+    assert fast._frame is not False
+    hole = type("R", (), {"t": rec.t[keep], "omega_m": rec.omega_m[keep], "accel_m": rec.accel_m[keep],
+                          "truth": rec.truth})
+    gap, _ = _two(hole, n=60, max_clones=3, prop={"gap_threshold": 0.012, "gap_policy": "error"})
+    for filt, tc, err in ((gap, 0.2, TimestampError), (fast, float(rec.t[59]) + 0.01, CoverageError),
+                          (fast, 0.03, TimestampError)):
+        A, starts, clones, state, span = (filt._cov.array.copy(), list(filt._cov.starts), filt.clones,
+                                          filt.state, filt.buffer_span)
+        with pytest.raises(err) as got:
+            filt.propagate_and_clone(tc)
+        twin = ref if filt is fast else _two(hole, n=60, max_clones=3,
+                                             prop={"gap_threshold": 0.012, "gap_policy": "error"})[1]
+        with pytest.raises(err) as want:
+            twin.propagate_and_clone(tc)
+        assert str(got.value) == str(want.value)
+        np.testing.assert_array_equal(filt._cov.array, A)
+        assert filt._cov.starts == starts and filt.clones == clones and filt.state == state
+        assert filt.buffer_span == span

@@ -38,9 +38,9 @@ import numpy as np
 from numba import njit
 
 from ._fast import _run_local
-from ._fast_call import O_X, _pack, _prepare, _unpack, finish_call
+from ._fast_call import N_OUT, O_X, _pack, _prepare, _unpack, finish_call
 
-__all__ = ["update_call", "window_call", "cycle_call", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
+__all__ = ["update_call", "window_call", "cycle_call", "frame_call", "FRAME_OK", "FRAME_FALLBACK", "N_FRAME_OUT", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
 
 OK, BAD_INPUT, NOT_PD, GATED, NONFINITE = 0, 1, 2, 3, 4
 N_INFO = 2  # info = [status, nis]
@@ -499,6 +499,84 @@ def cycle_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, t, w, a, q0, bg0, v
     finish_call(x, A, P0, Pii, Phi, q, v, p, out, A, True)
     _window(A, s_new, s_old, pose_rows, cq, cp, k_old, K, out[O_X:O_X + 4], out[O_X + 13:O_X + 16])
     return True
+
+
+# frame_call: return codes and the two plan entries after the propagation's ``out``
+FRAME_OK, FRAME_FALLBACK = 0, 1
+O_KEND = N_OUT  # out[O_KEND]: the last sample at or before t_end (buffer-relative; -1: none)
+N_FRAME_OUT = N_OUT + 1
+
+
+@njit(cache=True, forceinline=True)
+def _bisect(bt, b0, b1, x, right):
+    """Python's ``bisect_right`` (``right``) or ``bisect_left`` of ``x`` in the sorted ``bt[b0:b1]``."""
+    lo, hi = b0, b1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if bt[mid] < x or (right and bt[mid] == x):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, fastmath=_FM, nogil=True)
+def frame_call(A, bt, bw, ba, x0, fpar, ipar, spar, b0, b1, t0, t_end, lim, s_new, s_old, k_old, K, cq, cp,
+               out, x1):
+    """A camera frame in one call, the sample plan included: :func:`cycle_call` on the samples
+    the plan picks from the filter's whole IMU buffer (``bt (cap,)``, ``bw``, ``ba (cap, 3)``, rows
+    ``[b0, b1)``), the state packed in ``x0 (16,)`` (``[q, bg, v, ba, p]`` at ``t0``), the new
+    state into ``x1 (16,)``.
+
+    The plan is :meth:`eskf.filter.Filter._plan`'s common case (``t0 < t_end``): ``k`` the last
+    sample at or before ``t0`` (there is one), the first sample at or after ``t_end`` at ``m``,
+    rows ``i0 = max(k − (before − 1), 0)`` to ``i1 = max(m + after, i0 + size)`` within the buffer
+    (``spar = [before, after, size]``, the sample model's stencil): no short stencil, no
+    extrapolation. Anything else — and a propagation whose preparation fails (a gap with
+    ``gap_policy="error"``, a bad sample) — returns ``FRAME_FALLBACK`` with nothing written: the
+    caller runs the general path, which words the error or handles the case. ``FRAME_OK``: ``A``,
+    the clone poses and ``x1`` are written, ``out`` is as :func:`cycle_call`'s plus
+    ``out[O_KEND]`` (the last sample at or before ``t_end``, buffer-relative, for the trim).
+    """
+    n = b1 - b0
+    if n == 0:
+        return FRAME_FALLBACK
+    k = _bisect(bt, b0, b1, t0, True) - b0 - 1
+    if k < 0:
+        return FRAME_FALLBACK
+    i0 = max(k - (spar[0] - 1), 0)
+    m = _bisect(bt, b0, b1, t_end, False) - b0
+    i1 = max(m + spar[1], i0 + spar[2])
+    if i1 > n:
+        return FRAME_FALLBACK
+    t = bt[b0 + i0:b0 + i1]
+    w = bw[b0 + i0:b0 + i1]
+    a = ba[b0 + i0:b0 + i1]
+    tau, U0, Um, U1, ok = _prepare(t, w, a, t0, t_end, lim, ipar[0], fpar[3], ipar[4] != 0, out)
+    if not ok:
+        return FRAME_FALLBACK
+    ws = np.empty(466)
+    x = ws[0:16]
+    for i in range(16):
+        x[i] = x0[i]
+    q, bg, v, ba_, p, wG, gvec, gpar = _unpack(x, fpar)
+    qc = fpar[4:16]
+    P0 = ws[16:241].reshape(15, 15)
+    Pii = ws[241:466].reshape(15, 15)
+    for i in range(15):
+        for j in range(15):
+            P0[i, j] = A[i, j]
+            Pii[i, j] = A[i, j]
+    e2 = np.empty((0, 0))
+    e3 = np.empty((0, 0, 0))
+    Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba_, Pii, qc, wG, gvec, gpar, ipar[1], ipar[2] != 0,
+                     ipar[3], e2, e2, e2, e2, e3)
+    finish_call(x, A, P0, Pii, Phi, q, v, p, out, A, True)
+    _window(A, s_new, s_old, spar[3:9], cq, cp, k_old, K, out[O_X:O_X + 4], out[O_X + 13:O_X + 16])
+    for i in range(16):
+        x1[i] = out[O_X + i]
+    out[O_KEND] = m if m < n and bt[b0 + m] == t_end else m - 1
+    return FRAME_OK
 
 
 def _callee_stamp() -> tuple:

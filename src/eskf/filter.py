@@ -453,6 +453,8 @@ class Filter:
         self._col_cache: tuple[int, dict] = (-1, {})
         self._layout_cache: tuple | None = None  # (version, rows, rot, add) of the compiled update
         self._fast_update = _DEFAULT  # eskf._fast_filter once looked up (None: the numpy update)
+        self._frame = None  # frame_call's packed arguments for the propagator (False: not available)
+        self._xs = (None, None)  # (state, its packed read-only (16,) array) when frame_call made the state
         # clones in window order: times (lists) and poses (rows of arrays; grown on demand)
         self._clone_t: list[float] = [c.t for c in clones]
         self._clone_cam_t: list[float] = [c.t - self.time_offset for c in clones]
@@ -480,13 +482,14 @@ class Filter:
     def __getstate__(self):
         # the buffer's memoryviews and the compiled module do not pickle: rebuilt on load
         d = self.__dict__.copy()
-        for k in ("_mt", "_mw", "_ma", "_fast_update"):
+        for k in ("_mt", "_mw", "_ma", "_fast_update", "_frame"):
             d.pop(k, None)
         return d
 
     def __setstate__(self, d) -> None:
         self.__dict__.update(d)
         self._fast_update = _DEFAULT
+        self._frame = None
         self._buffer_views()
 
     def __repr__(self) -> str:
@@ -1406,9 +1409,11 @@ class Filter:
             cov = self._cov
             k_old = 0 if drop else None
             s_new, s_old = cov.window_slots(True, k_old)
-            wargs = (s_new, s_old, _POSE_ROWS, self._cq, self._cp, 0 if drop else -1, K)
-            if self._propagate(t_imu, lean=True, cycle=(ff.cycle_call, wargs)) is not True:
-                ff.window_call(cov.array, *wargs, self._state.q, self._state.p)  # no compiled propagation ran
+            kd = 0 if drop else -1
+            if not (t_imu > self._state.t and self._frame_compiled(ff, t_imu, s_new, s_old, kd, K)):
+                wargs = (s_new, s_old, _POSE_ROWS, self._cq, self._cp, kd, K)
+                if self._propagate(t_imu, lean=True, cycle=(ff.cycle_call, wargs)) is not True:
+                    ff.window_call(cov.array, *wargs, self._state.q, self._state.p)  # no compiled propagation ran
             cov.commit_window(True, k_old)
             state = self._state
             if drop:
@@ -1440,6 +1445,59 @@ class Filter:
             while self.max_clones is not None and len(times) > self.max_clones:
                 self.marginalize(0 if policy == "oldest" else int(policy(self)))
         return clone
+
+    def _frame_compiled(self, ff, t_imu: float, s_new: int, s_old: int, k_old: int, K: int) -> bool:
+        """The camera frame of :meth:`propagate_and_clone` as one compiled call with the sample plan
+        inside (:func:`eskf._fast_filter.frame_call`): the same entries, state, trim and counters as
+        :meth:`_propagate` with the ``cycle`` step. ``False`` when it did not run (a propagator
+        without the one-call path, a plan or preparation beyond its common case): nothing changed,
+        the caller takes the general path (which handles the case or raises its error)."""
+        fr = self._frame
+        prop = self.propagator
+        if fr is None or fr[0] is not prop:
+            fr = self._frame = self._frame_setup(ff, prop)
+        if fr is False:
+            return False
+        state = self._state
+        xs = self._xs
+        if xs[0] is not state:  # the state came from elsewhere (update, construction): pack it once
+            x0 = np.concatenate((state.q, state.bg, state.v, state.ba, state.p))
+            x0.setflags(write=False)
+        else:
+            x0 = xs[1]
+        out = fr[4]
+        x1 = np.empty(16)
+        if ff.frame_call(self._cov.array, self._bt, self._bw, self._ba, x0, fr[1], fr[2], fr[3], self._b0, self._b1,
+                         state.t, t_imu, prop.extrapolation_limit, s_new, s_old, k_old, K, self._cq, self._cp, out, x1):
+            return False  # FRAME_FALLBACK: nothing written
+        _, _, _, _, n_gaps, _, chol_ok = out[:7].tolist()
+        n_gaps = int(n_gaps)
+        if n_gaps:
+            prop._report_gaps(out[10:12], n_gaps, 0)
+        if not chol_ok:  # the IMU block's Cholesky failed: the eigenvalue check logs it (as the propagator)
+            from .health import check_covariance
+
+            check_covariance(self._cov.array[:IMU_DIM, :IMU_DIM], tol=prop.psd_tolerance,
+                             where=f"after propagation to t={t_imu!r} s", exact=True)
+        x1.setflags(write=False)
+        self._state = new = NominalState._packed(x1, t_imu)
+        self._xs = (new, x1)
+        c = self._counters
+        c.propagations += 1
+        c.gaps += n_gaps
+        drop = int(out[ff.O_KEND]) - (self.buffer_margin - 1)  # as _trim(plan.k_end)
+        if drop > 0:
+            self._b0 += drop
+            c.trimmed += drop
+        return True
+
+    def _frame_setup(self, ff, prop):
+        """``(propagator, fpar, ipar, spar, out)`` of :func:`eskf._fast_filter.frame_call`, or
+        ``False`` (the propagator has no one-call path: :meth:`_propagate` decides)."""
+        if getattr(prop, "_propagate_inplace", None) is None or prop._fast_params() is False or not prop._call:
+            return False
+        spar = np.concatenate(([self._need_before, self._need_after, self._stencil_size], _POSE_ROWS)).astype(np.int64)
+        return (prop, prop._fpar, prop._ipar, spar, np.empty(ff.N_FRAME_OUT))
 
     def _time_offset_jacobian(self, state: NominalState) -> np.ndarray:
         """``[ω̂_I; v̂_G]`` (6,): the new clone's Jacobian with respect to ``t̃_d``
