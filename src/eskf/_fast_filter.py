@@ -38,9 +38,9 @@ import numpy as np
 from numba import njit
 
 from ._fast import _run_local
-from ._fast_call import N_OUT, O_X, _pack, _prepare, _unpack, finish_call
+from ._fast_call import O_X, _pack, _prepare, _unpack, finish_call
 
-__all__ = ["update_call", "window_call", "cycle_call", "frame_call", "FRAME_OK", "FRAME_FALLBACK", "N_FRAME_OUT", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
+__all__ = ["update_call", "window_call", "cycle_call", "frame_call", "FRAME_FALLBACK", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
 
 OK, BAD_INPUT, NOT_PD, GATED, NONFINITE = 0, 1, 2, 3, 4
 N_INFO = 2  # info = [status, nis]
@@ -501,10 +501,7 @@ def cycle_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, t, w, a, q0, bg0, v
     return True
 
 
-# frame_call: return codes and the two plan entries after the propagation's ``out``
-FRAME_OK, FRAME_FALLBACK = 0, 1
-O_KEND = N_OUT  # out[O_KEND]: the last sample at or before t_end (buffer-relative; -1: none)
-N_FRAME_OUT = N_OUT + 1
+FRAME_FALLBACK = -1  # frame_call's first return value when it hands the frame back (nothing written)
 
 
 @njit(cache=True, forceinline=True)
@@ -533,28 +530,31 @@ def frame_call(A, bt, bw, ba, x0, fpar, ipar, spar, b0, b1, t0, t_end, lim, s_ne
     rows ``i0 = max(k − (before − 1), 0)`` to ``i1 = max(m + after, i0 + size)`` within the buffer
     (``spar = [before, after, size]``, the sample model's stencil): no short stencil, no
     extrapolation. Anything else — and a propagation whose preparation fails (a gap with
-    ``gap_policy="error"``, a bad sample) — returns ``FRAME_FALLBACK`` with nothing written: the
-    caller runs the general path, which words the error or handles the case. ``FRAME_OK``: ``A``,
-    the clone poses and ``x1`` are written, ``out`` is as :func:`cycle_call`'s plus
-    ``out[O_KEND]`` (the last sample at or before ``t_end``, buffer-relative, for the trim).
+    ``gap_policy="error"``, a bad sample) — returns ``(FRAME_FALLBACK, 0, 0)`` with nothing
+    written: the caller runs the general path, which words the error or handles the case. Else
+    ``A``, the clone poses, ``x1`` and ``out (N_OUT,)`` (as :func:`cycle_call`'s) are written and
+    the call returns ``(k_end, n_gaps, cholesky_ok)``: the last sample at or before ``t_end``
+    (buffer-relative, ``>= 0``: the trim), the gaps found, whether the new IMU block's Cholesky
+    factorisation succeeded (the propagator's health check). A tuple of three integers: less to
+    unbox in Python than reading ``out``.
     """
     n = b1 - b0
     if n == 0:
-        return FRAME_FALLBACK
+        return FRAME_FALLBACK, 0, 0
     k = _bisect(bt, b0, b1, t0, True) - b0 - 1
     if k < 0:
-        return FRAME_FALLBACK
+        return FRAME_FALLBACK, 0, 0
     i0 = max(k - (spar[0] - 1), 0)
     m = _bisect(bt, b0, b1, t_end, False) - b0
     i1 = max(m + spar[1], i0 + spar[2])
     if i1 > n:
-        return FRAME_FALLBACK
+        return FRAME_FALLBACK, 0, 0
     t = bt[b0 + i0:b0 + i1]
     w = bw[b0 + i0:b0 + i1]
     a = ba[b0 + i0:b0 + i1]
     tau, U0, Um, U1, ok = _prepare(t, w, a, t0, t_end, lim, ipar[0], fpar[3], ipar[4] != 0, out)
     if not ok:
-        return FRAME_FALLBACK
+        return FRAME_FALLBACK, 0, 0
     ws = np.empty(466)
     x = ws[0:16]
     for i in range(16):
@@ -575,8 +575,8 @@ def frame_call(A, bt, bw, ba, x0, fpar, ipar, spar, b0, b1, t0, t_end, lim, s_ne
     _window(A, s_new, s_old, spar[3:9], cq, cp, k_old, K, out[O_X:O_X + 4], out[O_X + 13:O_X + 16])
     for i in range(16):
         x1[i] = out[O_X + i]
-    out[O_KEND] = m if m < n and bt[b0 + m] == t_end else m - 1
-    return FRAME_OK
+    k_end = m if m < n and bt[b0 + m] == t_end else m - 1
+    return k_end, int(out[4]), int(out[6])
 
 
 def _callee_stamp() -> tuple:

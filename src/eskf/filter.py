@@ -1465,15 +1465,14 @@ class Filter:
             x0.setflags(write=False)
         else:
             x0 = xs[1]
-        out = fr[4]
         x1 = np.empty(16)
-        if ff.frame_call(self._cov.array, self._bt, self._bw, self._ba, x0, fr[1], fr[2], fr[3], self._b0, self._b1,
-                         state.t, t_imu, prop.extrapolation_limit, s_new, s_old, k_old, K, self._cq, self._cp, out, x1):
-            return False  # FRAME_FALLBACK: nothing written
-        _, _, _, _, n_gaps, _, chol_ok = out[:7].tolist()
-        n_gaps = int(n_gaps)
+        k_end, n_gaps, chol_ok = ff.frame_call(
+            self._cov.array, self._bt, self._bw, self._ba, x0, fr[1], fr[2], fr[3], self._b0, self._b1, state.t, t_imu,
+            prop.extrapolation_limit, s_new, s_old, k_old, K, self._cq, self._cp, fr[4], x1)
+        if k_end < 0:  # FRAME_FALLBACK: nothing written
+            return False
         if n_gaps:
-            prop._report_gaps(out[10:12], n_gaps, 0)
+            prop._report_gaps(fr[4][10:12], n_gaps, 0)
         if not chol_ok:  # the IMU block's Cholesky failed: the eigenvalue check logs it (as the propagator)
             from .health import check_covariance
 
@@ -1485,7 +1484,7 @@ class Filter:
         c = self._counters
         c.propagations += 1
         c.gaps += n_gaps
-        drop = int(out[ff.O_KEND]) - (self.buffer_margin - 1)  # as _trim(plan.k_end)
+        drop = k_end - (self.buffer_margin - 1)  # as _trim(plan.k_end)
         if drop > 0:
             self._b0 += drop
             c.trimmed += drop
@@ -1497,7 +1496,7 @@ class Filter:
         if getattr(prop, "_propagate_inplace", None) is None or prop._fast_params() is False or not prop._call:
             return False
         spar = np.concatenate(([self._need_before, self._need_after, self._stencil_size], _POSE_ROWS)).astype(np.int64)
-        return (prop, prop._fpar, prop._ipar, spar, np.empty(ff.N_FRAME_OUT))
+        return (prop, prop._fpar, prop._ipar, spar, np.empty(prop._call_mod.N_OUT))
 
     def _time_offset_jacobian(self, state: NominalState) -> np.ndarray:
         """``[ω̂_I; v̂_G]`` (6,): the new clone's Jacobian with respect to ``t̃_d``
