@@ -468,6 +468,7 @@ class Filter:
             self._cp_fej = self._cp.copy()
         self._clones_cache: tuple[ClonePose, ...] | None = tuple(clones)
         self._counters = FilterCounters()
+        self._fed = 0  # samples of the single-sample feed (received and buffered; see counters)
         # IMU buffer: rows [b0, b1) of _bt (time), _bw (omega_m) and _ba (accel_m); separate arrays so
         # that a window of rows is C-contiguous and goes to the compiled propagation without a copy.
         self._bt = np.empty(256)
@@ -488,6 +489,7 @@ class Filter:
 
     def __setstate__(self, d) -> None:
         self.__dict__.update(d)
+        self.__dict__.setdefault("_fed", 0)  # (pickled before the single-sample counter existed)
         self._fast_update = _DEFAULT
         self._frame = None
         self._buffer_views()
@@ -578,7 +580,10 @@ class Filter:
     @property
     def counters(self) -> FilterCounters:
         """A snapshot of the counters (see :class:`FilterCounters`)."""
-        return replace(self._counters)
+        c = replace(self._counters)
+        c.received += self._fed
+        c.buffered += self._fed
+        return c
 
     def _resolve(self, name: str) -> tuple[str, object, int, int]:
         """The one resolver of block names (``cov``, ``sigma``, ``block``, ``Measurement.H``):
@@ -1021,8 +1026,8 @@ class Filter:
         ValueError
             Wrong shapes.
         """
-        if isinstance(t, _NUMBER):  # one sample: written straight into the buffer (the common driver call)
-            tf = float(t)
+        tf = t if type(t) is float else float(t) if isinstance(t, _NUMBER) else None
+        if tf is not None:  # one sample: written straight into the buffer (the common driver call)
             b1 = self._b1
             if b1 == self._cap and 2 * (b1 - self._b0) <= b1:  # at the end of the arrays: move the rows to the front
                 b1 = self._compact_buffer()
@@ -1035,17 +1040,20 @@ class Filter:
                     ok = math.isfinite(tf + g0 + g1 + g2 + f0 + f1 + f2)
                 except (AttributeError, TypeError, ValueError):
                     ok = False
-                if ok:
+                if ok:  # (one store per statement: no tuple built and unpacked)
                     j = 3 * b1
-                    mw, ma = self._mw, self._ma
-                    mw[j], mw[j + 1], mw[j + 2] = g0, g1, g2
-                    ma[j], ma[j + 1], ma[j + 2] = f0, f1, f2
+                    m = self._mw
+                    m[j] = g0
+                    m[j + 1] = g1
+                    m[j + 2] = g2
+                    m = self._ma
+                    m[j] = f0
+                    m[j + 1] = f1
+                    m[j + 2] = f2
                     self._mt[b1] = tf
                     self._t_newest = tf
                     self._b1 = b1 + 1
-                    c = self._counters
-                    c.received += 1
-                    c.buffered += 1
+                    self._fed += 1  # received and buffered: added to the counters when read
                     if tf <= self._state.t:
                         self._trim()
                     return 1
