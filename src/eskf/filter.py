@@ -469,11 +469,11 @@ class Filter:
         self._clones_cache: tuple[ClonePose, ...] | None = tuple(clones)
         self._counters = FilterCounters()
         self._fed = 0  # samples of the single-sample feed (received and buffered; see counters)
-        # IMU buffer: rows [b0, b1) of _bt (time), _bw (omega_m) and _ba (accel_m); separate arrays so
+        # IMU buffer: rows [b0, b1) of _bt (time), _bgyro (omega_m) and _bacc (accel_m); separate arrays so
         # that a window of rows is C-contiguous and goes to the compiled propagation without a copy.
         self._bt = np.empty(256)
-        self._bw = np.empty((256, 3))
-        self._ba = np.empty((256, 3))
+        self._bgyro = np.empty((256, 3))
+        self._bacc = np.empty((256, 3))
         self._b0 = 0
         self._b1 = 0
         self._t_newest = -math.inf  # newest buffered stamp, a float (the single-sample feed compares it)
@@ -483,11 +483,14 @@ class Filter:
     def __getstate__(self):
         # the buffer's memoryviews and the compiled module do not pickle: rebuilt on load
         d = self.__dict__.copy()
-        for k in ("_mt", "_mw", "_ma", "_fast_update", "_frame"):
+        for k in ("_mt", "_mgyro", "_macc", "_fast_update", "_frame"):
             d.pop(k, None)
         return d
 
     def __setstate__(self, d) -> None:
+        for old, new in (("_bw", "_bgyro"), ("_ba", "_bacc")):  # pickled before the buffer's rename
+            if old in d:
+                d[new] = d.pop(old)
         self.__dict__.update(d)
         self.__dict__.setdefault("_fed", 0)  # (pickled before the single-sample counter existed)
         self._fast_update = _DEFAULT
@@ -946,7 +949,7 @@ class Filter:
     # ------------------------------------------------------------------ IMU buffer
     def _view(self):
         b0, b1 = self._b0, self._b1
-        return self._bt[b0:b1], self._bw[b0:b1], self._ba[b0:b1]
+        return self._bt[b0:b1], self._bgyro[b0:b1], self._bacc[b0:b1]
 
     def _times(self):
         return self._bt[self._b0 : self._b1]
@@ -955,8 +958,8 @@ class Filter:
         """Flat float memoryviews of the buffer arrays: the single-sample feed writes its 7 values
         through them (~0.6 µs less per sample than three numpy row assignments)."""
         self._mt = memoryview(self._bt)
-        self._mw = memoryview(self._bw).cast("B").cast("d")
-        self._ma = memoryview(self._ba).cast("B").cast("d")
+        self._mgyro = memoryview(self._bgyro).cast("B").cast("d")
+        self._macc = memoryview(self._bacc).cast("B").cast("d")
         self._cap = self._bt.shape[0]
 
     def _compact_buffer(self) -> int:
@@ -965,8 +968,8 @@ class Filter:
         b0, b1 = self._b0, self._b1
         n = b1 - b0
         self._bt[:n] = self._bt[b0:b1]  # (numpy copies overlapping ranges correctly)
-        self._bw[:n] = self._bw[b0:b1]
-        self._ba[:n] = self._ba[b0:b1]
+        self._bgyro[:n] = self._bgyro[b0:b1]
+        self._bacc[:n] = self._bacc[b0:b1]
         self._b0, self._b1 = 0, n
         return n
 
@@ -976,17 +979,17 @@ class Filter:
         cap = self._bt.shape[0]
         if self._b1 + k > cap:
             new_cap = cap if n + k <= cap // 2 else max(2 * cap, 2 * (n + k))
-            bt, bw, ba = np.empty(new_cap), np.empty((new_cap, 3)), np.empty((new_cap, 3))
-            bt[:n], bw[:n], ba[:n] = self._view()
+            bt, bgyro, bacc = np.empty(new_cap), np.empty((new_cap, 3)), np.empty((new_cap, 3))
+            bt[:n], bgyro[:n], bacc[:n] = self._view()
             self._mt.release()
-            self._mw.release()
-            self._ma.release()
-            self._bt, self._bw, self._ba, self._b0, self._b1 = bt, bw, ba, 0, n
+            self._mgyro.release()
+            self._macc.release()
+            self._bt, self._bgyro, self._bacc, self._b0, self._b1 = bt, bgyro, bacc, 0, n
             self._buffer_views()
         b1 = self._b1
         self._bt[b1 : b1 + k] = t
-        self._bw[b1 : b1 + k] = u[:, :3]
-        self._ba[b1 : b1 + k] = u[:, 3:]
+        self._bgyro[b1 : b1 + k] = u[:, :3]
+        self._bacc[b1 : b1 + k] = u[:, 3:]
         self._b1 += k
         self._t_newest = float(self._bt[self._b1 - 1])
 
@@ -1042,11 +1045,11 @@ class Filter:
                     ok = False
                 if ok:  # (one store per statement: no tuple built and unpacked)
                     j = 3 * b1
-                    m = self._mw
+                    m = self._mgyro
                     m[j] = g0
                     m[j + 1] = g1
                     m[j + 2] = g2
-                    m = self._ma
+                    m = self._macc
                     m[j] = f0
                     m[j + 1] = f1
                     m[j + 2] = f2
@@ -1088,7 +1091,7 @@ class Filter:
             src = np.concatenate([[-1], last[:-1]])
             for i in np.flatnonzero(same):
                 if src[i] < 0:
-                    prev = np.concatenate([self._bw[self._b1 - 1], self._ba[self._b1 - 1]])
+                    prev = np.concatenate([self._bgyro[self._b1 - 1], self._bacc[self._b1 - 1]])
                 else:
                     prev = u[src[i]]
                 if np.array_equal(prev, u[i]):
@@ -1260,7 +1263,7 @@ class Filter:
         A = self._cov.array
         lim = self._extrapolation_limit(plan)
         done = res = None
-        bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
+        bt, bgyro, bacc = self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1]
         # the one compiled call, no checks; not with FEJ/OC or IMU intrinsics (their own Φ)
         inplace = getattr(self.propagator, "_propagate_inplace", None)
         if self._fej_on or self._intr_name is not None or self._intr_fixed is not None:
@@ -1268,15 +1271,15 @@ class Filter:
             res = self._propagate_vio(t, i0, i1, lim)
         if inplace is not None:
             if lean:
-                done = inplace(self._state, A, bt, bw, ba, t, lim, cycle)
+                done = inplace(self._state, A, bt, bgyro, bacc, t, lim, cycle)
             else:
-                res = inplace(self._state, A, bt, bw, ba, t, lim, result=True)
+                res = inplace(self._state, A, bt, bgyro, bacc, t, lim, result=True)
         if done is not None:
             res = True
             self._state, n_gaps = done
         else:
             if res is None:
-                res = self.propagator.propagate(self._state, A, bt, bw, ba, t_end=t, extrapolation_limit=lim, out=A,
+                res = self.propagator.propagate(self._state, A, bt, bgyro, bacc, t_end=t, extrapolation_limit=lim, out=A,
                                                 check_P=False)
             self._state, n_gaps = res.state, res.n_gaps
         c = self._counters
@@ -1305,11 +1308,11 @@ class Filter:
 
         state0 = self._state
         A = self._cov.array
-        bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
+        bt, bgyro, bacc = self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1]
         Phi_xi = iota = None
         intr = self._intrinsics()
         if intr is None:
-            res = self.propagator.propagate(state0, A[:IMU_DIM, :IMU_DIM].copy(), bt, bw, ba, t_end=t,
+            res = self.propagator.propagate(state0, A[:IMU_DIM, :IMU_DIM].copy(), bt, bgyro, bacc, t_end=t,
                                             extrapolation_limit=lim, check_P=False)
             state1, Phi, Qd = res.state, np.array(res.Phi), res.Qd
             info = (res.n_samples_used, res.n_steps, res.n_duplicates, res.n_gaps, res.max_dt)
@@ -1317,7 +1320,7 @@ class Filter:
             augmented = self._intr_name is not None
             with single_threaded_blas():
                 state1, Phi_a, Q_a, info = propagate_with_intrinsics(
-                    self.propagator, state0, intr, bt, bw, ba, t, lim, augmented=augmented)
+                    self.propagator, state0, intr, bt, bgyro, bacc, t, lim, augmented=augmented)
             Phi, Qd = Phi_a[:IMU_DIM, :IMU_DIM].copy(), Q_a[:IMU_DIM, :IMU_DIM]
             if augmented:
                 Phi_xi = Phi_a[:IMU_DIM, IMU_DIM:]
@@ -1366,10 +1369,10 @@ class Filter:
             from .vio_propagation import propagate_with_intrinsics
 
             return propagate_with_intrinsics(
-                self.propagator, self._state, intr, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t,
+                self.propagator, self._state, intr, self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1], t,
                 self._extrapolation_limit(plan), augmented=False)[0]
         return self.propagator.predict_pose(
-            self._state, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t,
+            self._state, self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1], t,
             extrapolation_limit=self._extrapolation_limit(plan),
         )
 
@@ -1475,7 +1478,7 @@ class Filter:
             x0 = xs[1]
         x1 = np.empty(16)
         k_end, n_gaps, chol_ok = ff.frame_call(
-            self._cov.array, self._bt, self._bw, self._ba, x0, fr[1], fr[2], fr[3], self._b0, self._b1, state.t, t_imu,
+            self._cov.array, self._bt, self._bgyro, self._bacc, x0, fr[1], fr[2], fr[3], self._b0, self._b1, state.t, t_imu,
             prop.extrapolation_limit, s_new, s_old, k_old, K, self._cq, self._cp, fr[4], x1)
         if k_end < 0:  # FRAME_FALLBACK: nothing written
             return False
