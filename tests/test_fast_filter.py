@@ -379,3 +379,24 @@ def test_compiled_frame_errors_are_the_general_paths(rec):
         np.testing.assert_array_equal(filt._cov.array, A)
         assert filt._cov.starts == starts and filt.clones == clones and filt.state == state
         assert filt.buffer_span == span
+
+
+def test_compiled_frames_after_updates_take_the_updated_state(rec):
+    """The compiled update leaves the state packed for the next frame_call: frames with an update
+    in between = the general path (state, covariance, clones ≤ 1e-12 relative)."""
+    fast, ref = _two(rec, n=12, max_clones=3)
+    rng = np.random.default_rng(5)
+    for k in range(8):
+        end = 12 + 4 * k
+        for f in (fast, ref):
+            f.feed_imu(rec.t[end:end + 4], rec.omega_m[end:end + 4], rec.accel_m[end:end + 4])
+        tc = float(rec.t[end]) + 0.0013
+        ran = fast._xs[0] is fast.state  # the state the frame starts from is the packed one
+        fast.propagate_and_clone(tc)
+        ref.propagate_and_clone(tc)
+        H = {"p": rng.normal(size=(3, 3)), "theta": rng.normal(size=(3, 3)) * 0.1}
+        meas = Measurement(rng.normal(size=3) * 1e-2, H, np.eye(3) * 1e-3, name="pos")
+        fast.update(meas)
+        ref.update(meas)
+        _same_filters(fast, ref)
+        assert ran or k == 0

@@ -1825,7 +1825,12 @@ class Filter:
             raise NonFiniteError(f"{_label(name)}: the correction is not finite (P or R holds inf/NaN)")
         if status == ff.OK:
             v = vbuf
-            self._state = NominalState._trusted(qbuf[0], v[0:3], v[3:6], v[6:9], v[9:12], s.t)
+            x = np.empty(16)  # the new state packed: the next camera frame's frame_call takes it as it is
+            x[0:4] = qbuf[0]  # (unit, q4 >= 0: the kernel's boxplus)
+            x[4:16] = v[0:12]
+            x.setflags(write=False)
+            self._state = NominalState._packed(x, s.t)
+            self._xs = (self._state, x)
             if K:
                 self._cq[:K] = qbuf[1:]
                 self._cp[:K] = v[12:].reshape(K, 3)
