@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from ._fast import _run_local
-from ._fast_call import O_X, _pack, _prepare, _unpack, finish_call
+from ._fast_call import O_X, _cholesky_ok, _pack, _prepare, _unpack, _write_P, finish_call
 
 __all__ = ["update_call", "window_call", "cycle_call", "frame_call", "FRAME_FALLBACK", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
 
@@ -518,22 +518,25 @@ def _bisect(bt, b0, b1, x, right):
 
 
 @njit(cache=True, fastmath=_FM, nogil=True)
-def frame_call(A, bt, bw, ba, x0, fpar, ipar, spar, b0, b1, t0, t_end, lim, s_new, s_old, k_old, K, cq, cp,
-               out, x1):
+def frame_call(A, bt, bw, ba, x0, fpar, ipar, b0, b1, t0, t_end, lim, s_new, s_old, k_old, K, cq, cp, out, x1):
     """A camera frame in one call, the sample plan included: :func:`cycle_call` on the samples
     the plan picks from the filter's whole IMU buffer (``bt (cap,)``, ``bw``, ``ba (cap, 3)``, rows
     ``[b0, b1)``), the state packed in ``x0 (16,)`` (``[q, bg, v, ba, p]`` at ``t0``), the new
     state into ``x1 (16,)``.
 
+    ``fpar`` the propagator's, ``ipar (17,) int64`` its ``ipar (8,)`` followed by the filter's
+    ``[before, after, size]`` (the sample model's stencil) and the six IMU rows a clone copies
+    (one array: each array argument costs ~0.1 µs of dispatch).
+
     The plan is :meth:`eskf.filter.Filter._plan`'s common case (``t0 < t_end``): ``k`` the last
     sample at or before ``t0`` (there is one), the first sample at or after ``t_end`` at ``m``,
-    rows ``i0 = max(k − (before − 1), 0)`` to ``i1 = max(m + after, i0 + size)`` within the buffer
-    (``spar = [before, after, size]``, the sample model's stencil): no short stencil, no
+    rows ``i0 = max(k − (before − 1), 0)`` to ``i1 = max(m + after, i0 + size)`` within the buffer:
+    no short stencil, no
     extrapolation. Anything else — and a propagation whose preparation fails (a gap with
     ``gap_policy="error"``, a bad sample) — returns ``(FRAME_FALLBACK, 0, 0)`` with nothing
     written: the caller runs the general path, which words the error or handles the case. Else
-    ``A``, the clone poses, ``x1`` and ``out (N_OUT,)`` (as :func:`cycle_call`'s) are written and
-    the call returns ``(k_end, n_gaps, cholesky_ok)``: the last sample at or before ``t_end``
+    ``A``, the clone poses, ``x1`` and the header of ``out (N_OUT,)`` (status … gaps, as
+    :func:`cycle_call`'s; not the blocks a result object reads) are written and the call returns ``(k_end, n_gaps, cholesky_ok)``: the last sample at or before ``t_end``
     (buffer-relative, ``>= 0``: the trim), the gaps found, whether the new IMU block's Cholesky
     factorisation succeeded (the propagator's health check). A tuple of three integers: less to
     unbox in Python than reading ``out``.
@@ -544,9 +547,9 @@ def frame_call(A, bt, bw, ba, x0, fpar, ipar, spar, b0, b1, t0, t_end, lim, s_ne
     k = _bisect(bt, b0, b1, t0, True) - b0 - 1
     if k < 0:
         return FRAME_FALLBACK, 0, 0
-    i0 = max(k - (spar[0] - 1), 0)
+    i0 = max(k - (ipar[8] - 1), 0)
     m = _bisect(bt, b0, b1, t_end, False) - b0
-    i1 = max(m + spar[1], i0 + spar[2])
+    i1 = max(m + ipar[9], i0 + ipar[10])
     if i1 > n:
         return FRAME_FALLBACK, 0, 0
     t = bt[b0 + i0:b0 + i1]
@@ -571,12 +574,20 @@ def frame_call(A, bt, bw, ba, x0, fpar, ipar, spar, b0, b1, t0, t_end, lim, s_ne
     e3 = np.empty((0, 0, 0))
     Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba_, Pii, qc, wG, gvec, gpar, ipar[1], ipar[2] != 0,
                      ipar[3], e2, e2, e2, e2, e3)
-    finish_call(x, A, P0, Pii, Phi, q, v, p, out, A, True)
-    _window(A, s_new, s_old, spar[3:9], cq, cp, k_old, K, out[O_X:O_X + 4], out[O_X + 13:O_X + 16])
-    for i in range(16):
-        x1[i] = out[O_X + i]
+    # finish_call without what only a result object reads (Φ, the IMU blocks, the asymmetry)
+    sgn = -1.0 if q[3] < 0.0 else 1.0  # q4 >= 0 (NominalState's sign)
+    for i in range(4):
+        x1[i] = sgn * q[i]
+    for i in range(3):
+        x1[4 + i] = x[4 + i]
+        x1[7 + i] = v[i]
+        x1[10 + i] = x[10 + i]
+        x1[13 + i] = p[i]
+    _write_P(A, Pii, Phi, A, True)
+    chol_ok = _cholesky_ok(Pii, P0)  # (P0: the factor's workspace now)
+    _window(A, s_new, s_old, ipar[11:17], cq, cp, k_old, K, x1[0:4], x1[13:16])
     k_end = m if m < n and bt[b0 + m] == t_end else m - 1
-    return k_end, int(out[4]), int(out[6])
+    return k_end, int(out[4]), 1 if chol_ok else 0
 
 
 def _callee_stamp() -> tuple:

@@ -1478,12 +1478,12 @@ class Filter:
             x0 = xs[1]
         x1 = np.empty(16)
         k_end, n_gaps, chol_ok = ff.frame_call(
-            self._cov.array, self._bt, self._bgyro, self._bacc, x0, fr[1], fr[2], fr[3], self._b0, self._b1, state.t, t_imu,
-            prop.extrapolation_limit, s_new, s_old, k_old, K, self._cq, self._cp, fr[4], x1)
+            self._cov.array, self._bt, self._bgyro, self._bacc, x0, fr[1], fr[2], self._b0, self._b1, state.t, t_imu,
+            prop.extrapolation_limit, s_new, s_old, k_old, K, self._cq, self._cp, fr[3], x1)
         if k_end < 0:  # FRAME_FALLBACK: nothing written
             return False
         if n_gaps:
-            prop._report_gaps(fr[4][10:12], n_gaps, 0)
+            prop._report_gaps(fr[3][10:12], n_gaps, 0)
         if not chol_ok:  # the IMU block's Cholesky failed: the eigenvalue check logs it (as the propagator)
             from .health import check_covariance
 
@@ -1502,12 +1502,13 @@ class Filter:
         return True
 
     def _frame_setup(self, ff, prop):
-        """``(propagator, fpar, ipar, spar, out)`` of :func:`eskf._fast_filter.frame_call`, or
-        ``False`` (the propagator has no one-call path: :meth:`_propagate` decides)."""
+        """``(propagator, fpar, ipar, out)`` of :func:`eskf._fast_filter.frame_call` (``ipar``: the
+        propagator's, the stencil and the clone's IMU rows), or ``False`` (the propagator has no
+        one-call path: :meth:`_propagate` decides)."""
         if getattr(prop, "_propagate_inplace", None) is None or prop._fast_params() is False or not prop._call:
             return False
-        spar = np.concatenate(([self._need_before, self._need_after, self._stencil_size], _POSE_ROWS)).astype(np.int64)
-        return (prop, prop._fpar, prop._ipar, spar, np.empty(prop._call_mod.N_OUT))
+        ipar = np.concatenate((prop._ipar, [self._need_before, self._need_after, self._stencil_size], _POSE_ROWS))
+        return (prop, prop._fpar, ipar.astype(np.int64), np.empty(prop._call_mod.N_OUT))
 
     def _time_offset_jacobian(self, state: NominalState) -> np.ndarray:
         """``[ω̂_I; v̂_G]`` (6,): the new clone's Jacobian with respect to ``t̃_d``
