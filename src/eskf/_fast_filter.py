@@ -38,9 +38,9 @@ import numpy as np
 from numba import njit
 
 from ._fast import _run_local
-from ._fast_call import O_X, _pack, _prepare, _unpack, finish_call
+from ._fast_call import O_X, _cholesky_ok, _pack, _prepare, _unpack, _write_P, finish_call
 
-__all__ = ["update_call", "window_call", "cycle_call", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
+__all__ = ["update_call", "window_call", "cycle_call", "frame_call", "FRAME_FALLBACK", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
 
 OK, BAD_INPUT, NOT_PD, GATED, NONFINITE = 0, 1, 2, 3, 4
 N_INFO = 2  # info = [status, nis]
@@ -499,6 +499,95 @@ def cycle_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, t, w, a, q0, bg0, v
     finish_call(x, A, P0, Pii, Phi, q, v, p, out, A, True)
     _window(A, s_new, s_old, pose_rows, cq, cp, k_old, K, out[O_X:O_X + 4], out[O_X + 13:O_X + 16])
     return True
+
+
+FRAME_FALLBACK = -1  # frame_call's first return value when it hands the frame back (nothing written)
+
+
+@njit(cache=True, forceinline=True)
+def _bisect(bt, b0, b1, x, right):
+    """Python's ``bisect_right`` (``right``) or ``bisect_left`` of ``x`` in the sorted ``bt[b0:b1]``."""
+    lo, hi = b0, b1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if bt[mid] < x or (right and bt[mid] == x):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, fastmath=_FM, nogil=True)
+def frame_call(A, bt, bw, ba, x0, fpar, ipar, b0, b1, t0, t_end, lim, s_new, s_old, k_old, K, cq, cp, out, x1):
+    """A camera frame in one call, the sample plan included: :func:`cycle_call` on the samples
+    the plan picks from the filter's whole IMU buffer (``bt (cap,)``, ``bw``, ``ba (cap, 3)``, rows
+    ``[b0, b1)``), the state packed in ``x0 (16,)`` (``[q, bg, v, ba, p]`` at ``t0``), the new
+    state into ``x1 (16,)``.
+
+    ``fpar`` the propagator's, ``ipar (17,) int64`` its ``ipar (8,)`` followed by the filter's
+    ``[before, after, size]`` (the sample model's stencil) and the six IMU rows a clone copies
+    (one array: each array argument costs ~0.1 µs of dispatch).
+
+    The plan is :meth:`eskf.filter.Filter._plan`'s common case (``t0 < t_end``): ``k`` the last
+    sample at or before ``t0`` (there is one), the first sample at or after ``t_end`` at ``m``,
+    rows ``i0 = max(k − (before − 1), 0)`` to ``i1 = max(m + after, i0 + size)`` within the buffer:
+    no short stencil, no
+    extrapolation. Anything else — and a propagation whose preparation fails (a gap with
+    ``gap_policy="error"``, a bad sample) — returns ``(FRAME_FALLBACK, 0, 0)`` with nothing
+    written: the caller runs the general path, which words the error or handles the case. Else
+    ``A``, the clone poses, ``x1`` and the header of ``out (N_OUT,)`` (status … gaps, as
+    :func:`cycle_call`'s; not the blocks a result object reads) are written and the call returns ``(k_end, n_gaps, cholesky_ok)``: the last sample at or before ``t_end``
+    (buffer-relative, ``>= 0``: the trim), the gaps found, whether the new IMU block's Cholesky
+    factorisation succeeded (the propagator's health check). A tuple of three integers: less to
+    unbox in Python than reading ``out``.
+    """
+    n = b1 - b0
+    if n == 0:
+        return FRAME_FALLBACK, 0, 0
+    k = _bisect(bt, b0, b1, t0, True) - b0 - 1
+    if k < 0:
+        return FRAME_FALLBACK, 0, 0
+    i0 = max(k - (ipar[8] - 1), 0)
+    m = _bisect(bt, b0, b1, t_end, False) - b0
+    i1 = max(m + ipar[9], i0 + ipar[10])
+    if i1 > n:
+        return FRAME_FALLBACK, 0, 0
+    t = bt[b0 + i0:b0 + i1]
+    w = bw[b0 + i0:b0 + i1]
+    a = ba[b0 + i0:b0 + i1]
+    tau, U0, Um, U1, ok = _prepare(t, w, a, t0, t_end, lim, ipar[0], fpar[3], ipar[4] != 0, out)
+    if not ok:
+        return FRAME_FALLBACK, 0, 0
+    ws = np.empty(466)
+    x = ws[0:16]
+    for i in range(16):
+        x[i] = x0[i]
+    q, bg, v, ba_, p, wG, gvec, gpar = _unpack(x, fpar)
+    qc = fpar[4:16]
+    P0 = ws[16:241].reshape(15, 15)
+    Pii = ws[241:466].reshape(15, 15)
+    for i in range(15):
+        for j in range(15):
+            P0[i, j] = A[i, j]
+            Pii[i, j] = A[i, j]
+    e2 = np.empty((0, 0))
+    e3 = np.empty((0, 0, 0))
+    Phi = _run_local(tau, U0, Um, U1, q, v, p, bg, ba_, Pii, qc, wG, gvec, gpar, ipar[1], ipar[2] != 0,
+                     ipar[3], e2, e2, e2, e2, e3)
+    # finish_call without what only a result object reads (Φ, the IMU blocks, the asymmetry)
+    sgn = -1.0 if q[3] < 0.0 else 1.0  # q4 >= 0 (NominalState's sign)
+    for i in range(4):
+        x1[i] = sgn * q[i]
+    for i in range(3):
+        x1[4 + i] = x[4 + i]
+        x1[7 + i] = v[i]
+        x1[10 + i] = x[10 + i]
+        x1[13 + i] = p[i]
+    _write_P(A, Pii, Phi, A, True)
+    chol_ok = _cholesky_ok(Pii, P0)  # (P0: the factor's workspace now)
+    _window(A, s_new, s_old, ipar[11:17], cq, cp, k_old, K, x1[0:4], x1[13:16])
+    k_end = m if m < n and bt[b0 + m] == t_end else m - 1
+    return k_end, int(out[4]), 1 if chol_ok else 0
 
 
 def _callee_stamp() -> tuple:

@@ -454,6 +454,8 @@ class Filter:
         self._col_cache: tuple[int, dict] = (-1, {})
         self._layout_cache: tuple | None = None  # (version, rows, rot, add) of the compiled update
         self._fast_update = _DEFAULT  # eskf._fast_filter once looked up (None: the numpy update)
+        self._frame = None  # frame_call's packed arguments for the propagator (False: not available)
+        self._xs = (None, None)  # (state, its packed read-only (16,) array) when frame_call made the state
         # clones in window order: times (lists) and poses (rows of arrays; grown on demand)
         self._clone_t: list[float] = [c.t for c in clones]
         self._clone_cam_t: list[float] = [c.t - self.time_offset for c in clones]
@@ -467,11 +469,12 @@ class Filter:
             self._cp_fej = self._cp.copy()
         self._clones_cache: tuple[ClonePose, ...] | None = tuple(clones)
         self._counters = FilterCounters()
-        # IMU buffer: rows [b0, b1) of _bt (time), _bw (omega_m) and _ba (accel_m); separate arrays so
+        self._fed = 0  # samples of the single-sample feed (received and buffered; see counters)
+        # IMU buffer: rows [b0, b1) of _bt (time), _bgyro (omega_m) and _bacc (accel_m); separate arrays so
         # that a window of rows is C-contiguous and goes to the compiled propagation without a copy.
         self._bt = np.empty(256)
-        self._bw = np.empty((256, 3))
-        self._ba = np.empty((256, 3))
+        self._bgyro = np.empty((256, 3))
+        self._bacc = np.empty((256, 3))
         self._b0 = 0
         self._b1 = 0
         self._t_newest = -math.inf  # newest buffered stamp, a float (the single-sample feed compares it)
@@ -481,13 +484,18 @@ class Filter:
     def __getstate__(self):
         # the buffer's memoryviews and the compiled module do not pickle: rebuilt on load
         d = self.__dict__.copy()
-        for k in ("_mt", "_mw", "_ma", "_fast_update"):
+        for k in ("_mt", "_mgyro", "_macc", "_fast_update", "_frame"):
             d.pop(k, None)
         return d
 
     def __setstate__(self, d) -> None:
+        for old, new in (("_bw", "_bgyro"), ("_ba", "_bacc")):  # pickled before the buffer's rename
+            if old in d:
+                d[new] = d.pop(old)
         self.__dict__.update(d)
+        self.__dict__.setdefault("_fed", 0)  # (pickled before the single-sample counter existed)
         self._fast_update = _DEFAULT
+        self._frame = None
         self._buffer_views()
 
     def __repr__(self) -> str:
@@ -576,7 +584,10 @@ class Filter:
     @property
     def counters(self) -> FilterCounters:
         """A snapshot of the counters (see :class:`FilterCounters`)."""
-        return replace(self._counters)
+        c = replace(self._counters)
+        c.received += self._fed
+        c.buffered += self._fed
+        return c
 
     def _resolve(self, name: str) -> tuple[str, object, int, int]:
         """The one resolver of block names (``cov``, ``sigma``, ``block``, ``Measurement.H``):
@@ -939,7 +950,7 @@ class Filter:
     # ------------------------------------------------------------------ IMU buffer
     def _view(self):
         b0, b1 = self._b0, self._b1
-        return self._bt[b0:b1], self._bw[b0:b1], self._ba[b0:b1]
+        return self._bt[b0:b1], self._bgyro[b0:b1], self._bacc[b0:b1]
 
     def _times(self):
         return self._bt[self._b0 : self._b1]
@@ -948,8 +959,8 @@ class Filter:
         """Flat float memoryviews of the buffer arrays: the single-sample feed writes its 7 values
         through them (~0.6 µs less per sample than three numpy row assignments)."""
         self._mt = memoryview(self._bt)
-        self._mw = memoryview(self._bw).cast("B").cast("d")
-        self._ma = memoryview(self._ba).cast("B").cast("d")
+        self._mgyro = memoryview(self._bgyro).cast("B").cast("d")
+        self._macc = memoryview(self._bacc).cast("B").cast("d")
         self._cap = self._bt.shape[0]
 
     def _compact_buffer(self) -> int:
@@ -958,8 +969,8 @@ class Filter:
         b0, b1 = self._b0, self._b1
         n = b1 - b0
         self._bt[:n] = self._bt[b0:b1]  # (numpy copies overlapping ranges correctly)
-        self._bw[:n] = self._bw[b0:b1]
-        self._ba[:n] = self._ba[b0:b1]
+        self._bgyro[:n] = self._bgyro[b0:b1]
+        self._bacc[:n] = self._bacc[b0:b1]
         self._b0, self._b1 = 0, n
         return n
 
@@ -969,17 +980,17 @@ class Filter:
         cap = self._bt.shape[0]
         if self._b1 + k > cap:
             new_cap = cap if n + k <= cap // 2 else max(2 * cap, 2 * (n + k))
-            bt, bw, ba = np.empty(new_cap), np.empty((new_cap, 3)), np.empty((new_cap, 3))
-            bt[:n], bw[:n], ba[:n] = self._view()
+            bt, bgyro, bacc = np.empty(new_cap), np.empty((new_cap, 3)), np.empty((new_cap, 3))
+            bt[:n], bgyro[:n], bacc[:n] = self._view()
             self._mt.release()
-            self._mw.release()
-            self._ma.release()
-            self._bt, self._bw, self._ba, self._b0, self._b1 = bt, bw, ba, 0, n
+            self._mgyro.release()
+            self._macc.release()
+            self._bt, self._bgyro, self._bacc, self._b0, self._b1 = bt, bgyro, bacc, 0, n
             self._buffer_views()
         b1 = self._b1
         self._bt[b1 : b1 + k] = t
-        self._bw[b1 : b1 + k] = u[:, :3]
-        self._ba[b1 : b1 + k] = u[:, 3:]
+        self._bgyro[b1 : b1 + k] = u[:, :3]
+        self._bacc[b1 : b1 + k] = u[:, 3:]
         self._b1 += k
         self._t_newest = float(self._bt[self._b1 - 1])
 
@@ -1019,8 +1030,8 @@ class Filter:
         ValueError
             Wrong shapes.
         """
-        if isinstance(t, _NUMBER):  # one sample: written straight into the buffer (the common driver call)
-            tf = float(t)
+        tf = t if type(t) is float else float(t) if isinstance(t, _NUMBER) else None
+        if tf is not None:  # one sample: written straight into the buffer (the common driver call)
             b1 = self._b1
             if b1 == self._cap and 2 * (b1 - self._b0) <= b1:  # at the end of the arrays: move the rows to the front
                 b1 = self._compact_buffer()
@@ -1033,17 +1044,20 @@ class Filter:
                     ok = math.isfinite(tf + g0 + g1 + g2 + f0 + f1 + f2)
                 except (AttributeError, TypeError, ValueError):
                     ok = False
-                if ok:
+                if ok:  # (one store per statement: no tuple built and unpacked)
                     j = 3 * b1
-                    mw, ma = self._mw, self._ma
-                    mw[j], mw[j + 1], mw[j + 2] = g0, g1, g2
-                    ma[j], ma[j + 1], ma[j + 2] = f0, f1, f2
+                    m = self._mgyro
+                    m[j] = g0
+                    m[j + 1] = g1
+                    m[j + 2] = g2
+                    m = self._macc
+                    m[j] = f0
+                    m[j + 1] = f1
+                    m[j + 2] = f2
                     self._mt[b1] = tf
                     self._t_newest = tf
                     self._b1 = b1 + 1
-                    c = self._counters
-                    c.received += 1
-                    c.buffered += 1
+                    self._fed += 1  # received and buffered: added to the counters when read
                     if tf <= self._state.t:
                         self._trim()
                     return 1
@@ -1078,7 +1092,7 @@ class Filter:
             src = np.concatenate([[-1], last[:-1]])
             for i in np.flatnonzero(same):
                 if src[i] < 0:
-                    prev = np.concatenate([self._bw[self._b1 - 1], self._ba[self._b1 - 1]])
+                    prev = np.concatenate([self._bgyro[self._b1 - 1], self._bacc[self._b1 - 1]])
                 else:
                     prev = u[src[i]]
                 if np.array_equal(prev, u[i]):
@@ -1250,7 +1264,7 @@ class Filter:
         A = self._cov.array
         lim = self._extrapolation_limit(plan)
         done = res = None
-        bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
+        bt, bgyro, bacc = self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1]
         # the one compiled call, no checks; not with FEJ/OC or IMU intrinsics (their own Φ)
         inplace = getattr(self.propagator, "_propagate_inplace", None)
         if self._fej_on or self._intr_name is not None or self._intr_fixed is not None:
@@ -1258,15 +1272,15 @@ class Filter:
             res = self._propagate_vio(t, i0, i1, lim)
         if inplace is not None:
             if lean:
-                done = inplace(self._state, A, bt, bw, ba, t, lim, cycle)
+                done = inplace(self._state, A, bt, bgyro, bacc, t, lim, cycle)
             else:
-                res = inplace(self._state, A, bt, bw, ba, t, lim, result=True)
+                res = inplace(self._state, A, bt, bgyro, bacc, t, lim, result=True)
         if done is not None:
             res = True
             self._state, n_gaps = done
         else:
             if res is None:
-                res = self.propagator.propagate(self._state, A, bt, bw, ba, t_end=t, extrapolation_limit=lim, out=A,
+                res = self.propagator.propagate(self._state, A, bt, bgyro, bacc, t_end=t, extrapolation_limit=lim, out=A,
                                                 check_P=False)
             self._state, n_gaps = res.state, res.n_gaps
         c = self._counters
@@ -1295,11 +1309,11 @@ class Filter:
 
         state0 = self._state
         A = self._cov.array
-        bt, bw, ba = self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1]
+        bt, bgyro, bacc = self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1]
         Phi_xi = iota = None
         intr = self._intrinsics()
         if intr is None:
-            res = self.propagator.propagate(state0, A[:IMU_DIM, :IMU_DIM].copy(), bt, bw, ba, t_end=t,
+            res = self.propagator.propagate(state0, A[:IMU_DIM, :IMU_DIM].copy(), bt, bgyro, bacc, t_end=t,
                                             extrapolation_limit=lim, check_P=False)
             state1, Phi, Qd = res.state, np.array(res.Phi), res.Qd
             info = (res.n_samples_used, res.n_steps, res.n_duplicates, res.n_gaps, res.max_dt)
@@ -1307,7 +1321,7 @@ class Filter:
             augmented = self._intr_name is not None
             with single_threaded_blas():
                 state1, Phi_a, Q_a, info = propagate_with_intrinsics(
-                    self.propagator, state0, intr, bt, bw, ba, t, lim, augmented=augmented)
+                    self.propagator, state0, intr, bt, bgyro, bacc, t, lim, augmented=augmented)
             Phi, Qd = Phi_a[:IMU_DIM, :IMU_DIM].copy(), Q_a[:IMU_DIM, :IMU_DIM]
             if augmented:
                 Phi_xi = Phi_a[:IMU_DIM, IMU_DIM:]
@@ -1352,10 +1366,10 @@ class Filter:
             from .vio_propagation import propagate_with_intrinsics
 
             return propagate_with_intrinsics(
-                self.propagator, self._state, intr, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t,
+                self.propagator, self._state, intr, self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1], t,
                 self._extrapolation_limit(plan), augmented=False)[0]
         return self.propagator.predict_pose(
-            self._state, self._bt[i0:i1], self._bw[i0:i1], self._ba[i0:i1], t,
+            self._state, self._bt[i0:i1], self._bgyro[i0:i1], self._bacc[i0:i1], t,
             extrapolation_limit=self._extrapolation_limit(plan),
         )
 
@@ -1403,9 +1417,11 @@ class Filter:
             cov = self._cov
             k_old = 0 if drop else None
             s_new, s_old = cov.window_slots(True, k_old)
-            wargs = (s_new, s_old, _POSE_ROWS, self._cq, self._cp, 0 if drop else -1, K)
-            if self._propagate(t_imu, lean=True, cycle=(ff.cycle_call, wargs)) is not True:
-                ff.window_call(cov.array, *wargs, self._state.q, self._state.p)  # no compiled propagation ran
+            kd = 0 if drop else -1
+            if not (t_imu > self._state.t and self._frame_compiled(ff, t_imu, s_new, s_old, kd, K)):
+                wargs = (s_new, s_old, _POSE_ROWS, self._cq, self._cp, kd, K)
+                if self._propagate(t_imu, lean=True, cycle=(ff.cycle_call, wargs)) is not True:
+                    ff.window_call(cov.array, *wargs, self._state.q, self._state.p)  # no compiled propagation ran
             cov.commit_window(True, k_old)
             state = self._state
             if drop:
@@ -1437,6 +1453,59 @@ class Filter:
             while self.max_clones is not None and len(times) > self.max_clones:
                 self.marginalize(0 if policy == "oldest" else int(policy(self)))
         return clone
+
+    def _frame_compiled(self, ff, t_imu: float, s_new: int, s_old: int, k_old: int, K: int) -> bool:
+        """The camera frame of :meth:`propagate_and_clone` as one compiled call with the sample plan
+        inside (:func:`eskf._fast_filter.frame_call`): the same entries, state, trim and counters as
+        :meth:`_propagate` with the ``cycle`` step. ``False`` when it did not run (a propagator
+        without the one-call path, a plan or preparation beyond its common case): nothing changed,
+        the caller takes the general path (which handles the case or raises its error)."""
+        fr = self._frame
+        prop = self.propagator
+        if fr is None or fr[0] is not prop:
+            fr = self._frame = self._frame_setup(ff, prop)
+        if fr is False:
+            return False
+        state = self._state
+        xs = self._xs
+        if xs[0] is not state:  # the state came from elsewhere (update, construction): pack it once
+            x0 = np.concatenate((state.q, state.bg, state.v, state.ba, state.p))
+            x0.setflags(write=False)
+        else:
+            x0 = xs[1]
+        x1 = np.empty(16)
+        k_end, n_gaps, chol_ok = ff.frame_call(
+            self._cov.array, self._bt, self._bgyro, self._bacc, x0, fr[1], fr[2], self._b0, self._b1, state.t, t_imu,
+            prop.extrapolation_limit, s_new, s_old, k_old, K, self._cq, self._cp, fr[3], x1)
+        if k_end < 0:  # FRAME_FALLBACK: nothing written
+            return False
+        if n_gaps:
+            prop._report_gaps(fr[3][10:12], n_gaps, 0)
+        if not chol_ok:  # the IMU block's Cholesky failed: the eigenvalue check logs it (as the propagator)
+            from .health import check_covariance
+
+            check_covariance(self._cov.array[:IMU_DIM, :IMU_DIM], tol=prop.psd_tolerance,
+                             where=f"after propagation to t={t_imu!r} s", exact=True)
+        x1.setflags(write=False)
+        self._state = new = NominalState._packed(x1, t_imu)
+        self._xs = (new, x1)
+        c = self._counters
+        c.propagations += 1
+        c.gaps += n_gaps
+        drop = k_end - (self.buffer_margin - 1)  # as _trim(plan.k_end)
+        if drop > 0:
+            self._b0 += drop
+            c.trimmed += drop
+        return True
+
+    def _frame_setup(self, ff, prop):
+        """``(propagator, fpar, ipar, out)`` of :func:`eskf._fast_filter.frame_call` (``ipar``: the
+        propagator's, the stencil and the clone's IMU rows), or ``False`` (the propagator has no
+        one-call path: :meth:`_propagate` decides)."""
+        if getattr(prop, "_propagate_inplace", None) is None or prop._fast_params() is False or not prop._call:
+            return False
+        ipar = np.concatenate((prop._ipar, [self._need_before, self._need_after, self._stencil_size], _POSE_ROWS))
+        return (prop, prop._fpar, ipar.astype(np.int64), np.empty(prop._call_mod.N_OUT))
 
     def _time_offset_jacobian(self, state: NominalState) -> np.ndarray:
         """``[ω̂_I; v̂_G]`` (6,): the new clone's Jacobian with respect to ``t̃_d``
@@ -1754,7 +1823,12 @@ class Filter:
             raise NonFiniteError(f"{_label(name)}: the correction is not finite (P or R holds inf/NaN)")
         if status == ff.OK:
             v = vbuf
-            self._state = NominalState._trusted(qbuf[0], v[0:3], v[3:6], v[6:9], v[9:12], s.t)
+            x = np.empty(16)  # the new state packed: the next camera frame's frame_call takes it as it is
+            x[0:4] = qbuf[0]  # (unit, q4 >= 0: the kernel's boxplus)
+            x[4:16] = v[0:12]
+            x.setflags(write=False)
+            self._state = NominalState._packed(x, s.t)
+            self._xs = (self._state, x)
             if K:
                 self._cq[:K] = qbuf[1:]
                 self._cp[:K] = v[12:].reshape(K, 3)
