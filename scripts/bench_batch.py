@@ -162,7 +162,8 @@ def bench_overhead(n_rec: int = 40, duration: float = 1.0, repeats: int = 5) -> 
 
     from distributed import Client, LocalCluster
 
-    from eskf import cli, cli_batch
+    from eskf import cli
+    from eskf.cli import batch as cli_batch
 
     cfg = ROOT / "configs" / "sim_figure8.yaml"
     with tempfile.TemporaryDirectory() as tmp:
