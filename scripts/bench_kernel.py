@@ -1,4 +1,4 @@
-"""Micro-benchmark of the compiled propagation kernel alone (eskf._fast), against GTSAM's loop.
+"""Micro-benchmark of the compiled propagation kernel alone (eskf._kernels.propagation), against GTSAM's loop.
 
 Usage::
 

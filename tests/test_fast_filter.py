@@ -1,6 +1,6 @@
-"""The compiled update of eskf._fast_filter against the numpy update it replaces, and its error paths.
+"""The compiled update of eskf._kernels.filter against the numpy update it replaces, and its error paths.
 
-``Filter.update`` with the ``"cholesky"`` form runs :func:`eskf._fast_filter.update_call`; a
+``Filter.update`` with the ``"cholesky"`` form runs :func:`eskf._kernels.filter.update_call`; a
 propagator with ``backend="reference"`` keeps the numpy path (``eskf.update.innovation``,
 ``apply_update``, ``exp_times``, ``reset_attitudes``), which is the reference here. Small, seeded.
 """
@@ -160,7 +160,7 @@ def test_compiled_update_errors_leave_the_filter_unchanged(kind):
 def test_row_products_against_numpy():
     """The register-tiled products (any shape, tails of the 4 × 2 tiles) and the lower-triangular
     P − W Wᵀ through a permuted layout, exactly symmetric."""
-    from eskf._fast_filter import _abt, _subtract_wwt
+    from eskf._kernels.filter import _abt, _subtract_wwt
 
     rng = np.random.default_rng(1)
     for p, q, k in [(7, 5, 3), (4, 2, 1), (13, 9, 11), (1, 1, 4), (6, 3, 0)]:
@@ -279,7 +279,7 @@ def test_compiled_bisection_is_pythons():
     """frame_call's sample plan bisects as bisect_right / bisect_left (ties, ends, sub-ranges)."""
     from bisect import bisect_left, bisect_right
 
-    from eskf._fast_filter import _bisect
+    from eskf._kernels.filter import _bisect
 
     bt = np.array([0.0, 0.1, 0.1, 0.2, 0.3, 0.3, 0.3, 0.5])
     for b0, b1 in ((0, 8), (2, 6), (3, 3), (7, 8)):

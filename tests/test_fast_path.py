@@ -1,4 +1,4 @@
-"""The compiled propagation kernel (eskf._fast) reproduces the reference loop.
+"""The compiled propagation kernel (eskf._kernels.propagation) reproduces the reference loop.
 
 Fast path vs ``backend="reference"`` (expm + Van Loan + the same integrators), ≤ 1e-9 relative in
 the state and in P (each element scaled by sqrt(P_ii P_jj)), on local and ECEF/WGS-84 runs, the
@@ -127,7 +127,7 @@ def _local_F_G(B, D, w):
 @pytest.mark.parametrize("wn", [0.0, 1e-4, 0.3, 3.0, 6.0, 19.0])
 @pytest.mark.parametrize("h", [0.005, 0.1])
 def test_local_closed_form_phi_qd_match_van_loan(wn, h):
-    from eskf import _fast
+    from eskf._kernels import propagation as _fast
     from eskf.discretize import discretize
 
     rng = np.random.default_rng(int(wn * 100 + h * 1000))
@@ -152,7 +152,7 @@ def test_local_closed_form_phi_qd_match_van_loan(wn, h):
 
 def _kernel_both(frame, traj, duration, rate, P0, noise=NOISE):
     """Run _run_local and _run_generic on the same nodes; return both (q, v, p, P, Phi)."""
-    from eskf import _fast
+    from eskf._kernels import propagation as _fast
     from eskf.propagator import prepare_samples
 
     rec = simulate_imu(traj, frame, rate, duration)
@@ -488,7 +488,7 @@ def test_single_call_options(kw):
 
 
 def test_single_call_short_calls_and_one_signature():
-    from eskf import _fast_call
+    from eskf._kernels import call as _fast_call
 
     frame, s0, P, t, w, a, _ = _vio_inputs(2, n=15)
     s0 = s0.replace(t=float(t[3]))
@@ -598,12 +598,12 @@ def test_output_quaternion_has_the_canonical_sign(backend):
 
 
 def test_call_cache_is_keyed_on_the_kernel_modules_too():
-    """numba keys a cache by its function's own file; eskf._fast_call compiles in the kernels of
-    eskf._fast and eskf._fast_prep, so its cache index must carry their stamps as well (an edit of
+    """numba keys a cache by its function's own file; eskf._kernels.call compiles in the kernels of
+    eskf._kernels.propagation and eskf._kernels.prep, so its cache index must carry their stamps as well (an edit of
     the kernel alone would otherwise reload the old kernel from the cache)."""
     import pickle
 
-    from eskf import _fast_call
+    from eskf._kernels import call as _fast_call
 
     cache_file = getattr(getattr(_fast_call.propagate_call, "_cache", None), "_cache_file", None)
     if cache_file is None or not hasattr(cache_file, "_source_stamp"):

@@ -32,13 +32,13 @@ def test_notice_once_for_eskf_kernels_only():
     n.on_compile_start("numba.np.arrayobj", "impl")  # numba's own helpers: nothing
     n.on_compile_start("mypackage.kernels", "f")
     assert out.getvalue() == ""
-    n.on_compile_start("eskf._fast_call", "propagate_call")
-    n.on_compile_start("eskf._fast", "_run_local")  # its callees: no second line
-    n.on_compile_start("eskf._fast", "_run_generic")
+    n.on_compile_start("eskf._kernels.call", "propagate_call")
+    n.on_compile_start("eskf._kernels.propagation", "_run_local")  # its callees: no second line
+    n.on_compile_start("eskf._kernels.propagation", "_run_generic")
     lines = out.getvalue().splitlines()
     assert len(lines) == 1
     assert re.match(r"eskf: compiling the propagation kernel with numba \(once: cached in .+; ~\d+ s", lines[0])
-    assert describe("eskf._fast", "_run_generic") == "generic"
+    assert describe("eskf._kernels.propagation", "_run_generic") == "generic"
     assert describe("eskf.io._fastio", "parse_rows") == "io"
     assert describe("eskf.propagator", "Propagator") is None
 
@@ -47,7 +47,7 @@ _PROBE = """
 import sys
 import numpy as np
 from eskf._jit_notice import CompileNotice
-from eskf import _fast
+from eskf._kernels import propagation as _fast
 with CompileNotice(stream=sys.stdout):
     acc = np.ones(96)
     _fast._acc_identity(acc)

@@ -35,14 +35,14 @@ def test_child_signature_is_what_propagate_call_passes():
     from numba.core import compiler, ir, typed_passes
     from numba.core.registry import cpu_target
 
-    from eskf import _fast_call
+    from eskf._kernels import call as _fast_call
 
     sigs = _warmup.signatures()
     interp = compiler.run_frontend(_fast_call.propagate_call.py_func)
     tctx, cctx = cpu_target.typing_context, cpu_target.target_context
     tctx.refresh()
     cctx.refresh()
-    res = typed_passes.type_inference_stage(tctx, cctx, interp, sigs[("eskf._fast_call", "propagate_call")], None)
+    res = typed_passes.type_inference_stage(tctx, cctx, interp, sigs[("eskf._kernels.call", "propagate_call")], None)
     called = {}
     for block in interp.blocks.values():
         for inst in block.body:
@@ -50,20 +50,20 @@ def test_child_signature_is_what_propagate_call_passes():
                 disp = getattr(res.typemap[inst.value.func.name], "dispatcher", None)
                 if disp is not None:
                     called[(disp.py_func.__module__, disp.py_func.__name__)] = tuple(res.calltypes[inst.value].args)
-    assert ("eskf._fast", "_run_local") in called
+    assert ("eskf._kernels.propagation", "_run_local") in called
     for key, args in called.items():
         assert sigs[key] == args, key
-    assert {k for k in _warmup.PARENT_GROUP if k[0] == "eskf._fast_call"} == set(called) - {("eskf._fast", "_run_local")}
+    assert {k for k in _warmup.PARENT_GROUP if k[0] == "eskf._kernels.call"} == set(called) - {("eskf._kernels.propagation", "_run_local")}
 
 
 def test_signatures_are_the_ones_the_cli_compiles(tmp_path):
     """A CLI run (in this process) uses the call and the text kernels with exactly the warmup's
     signature (no other, e.g. layout-variant, specialisation is added)."""
-    from eskf import _fast_call
+    from eskf._kernels import call as _fast_call
     from eskf.io import _fastio
 
     sigs = _warmup.signatures()
-    disps = {("eskf._fast_call", "propagate_call"): _fast_call.propagate_call,
+    disps = {("eskf._kernels.call", "propagate_call"): _fast_call.propagate_call,
              ("eskf.io._fastio", "parse_rows"): _fastio.parse_rows,
              ("eskf.io._fastio", "format_fixed_rows"): _fastio.format_fixed_rows}
     before = {key: set(d.signatures) for key, d in disps.items()}
@@ -77,7 +77,7 @@ def test_signatures_are_the_ones_the_cli_compiles(tmp_path):
 
 
 def test_is_cached_false_on_an_empty_cache(tmp_path):
-    code = ("from eskf import _warmup, _fast; k = ('eskf._fast', '_run_local'); "
+    code = ("from eskf import _warmup; from eskf._kernels import propagation as _fast; k = ('eskf._kernels.propagation', '_run_local'); "
             "print(_warmup.is_cached(_fast._run_local, _warmup.signatures()[k]))")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout

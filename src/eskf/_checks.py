@@ -78,7 +78,7 @@ def check_input_covariance(P: np.ndarray, name: str = "P", psd_tolerance: float 
 # ----------------------------------------------------------------------------- IMU arrays
 # The one owner of the IMU array rules of the library API (Propagator.propagate / predict_pose,
 # prepare_samples, Filter.feed_imu, and through them propagate_batch): shapes, finite values,
-# increasing time. The compiled preparation (eskf._fast_prep) repeats the finite/increasing tests
+# increasing time. The compiled preparation (eskf._kernels.prep) repeats the finite/increasing tests
 # inside the kernel for speed and, when they fail, lets these functions word the error.
 
 

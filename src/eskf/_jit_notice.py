@@ -1,6 +1,6 @@
 """A one-line notice when numba compiles one of eskf's kernels (not when it loads it from the cache).
 
-numba compiles eskf's kernels (:mod:`eskf._fast_call`, :mod:`eskf._fast`, :mod:`eskf._fast_prep`,
+numba compiles eskf's kernels (:mod:`eskf._kernels.call`, :mod:`eskf._kernels.propagation`, :mod:`eskf._kernels.prep`,
 :mod:`eskf.io._fastio`) the first time they are used on a machine and caches them on disk; the
 first run is silent for that time otherwise. :class:`CompileNotice` listens to numba's
 ``numba:compile`` event, which numba fires only for a real compile (after a cache miss), and
@@ -34,7 +34,7 @@ def describe(module: str, name: str) -> str | None:
     """The notice's group (``"io"``, ``"local"``, ``"generic"``) of an eskf function, else None."""
     if module == "eskf.io._fastio":
         return "io"
-    if module in ("eskf._fast", "eskf._fast_call", "eskf._fast_prep"):
+    if module in ("eskf._kernels.propagation", "eskf._kernels.call", "eskf._kernels.prep"):
         return "generic" if name in ("_run_generic", "predict_kernel") else "local"
     return None
 

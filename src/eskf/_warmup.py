@@ -1,9 +1,9 @@
 """First-run compile of the CLI's local-frame propagation on both cores (numba, cold cache only).
 
 On a cold numba cache ``eskf propagate`` spends nearly all of its first run compiling, on one
-core: about half in the closed-form kernel :func:`eskf._fast._run_local` (with its callees), the
+core: about half in the closed-form kernel :func:`eskf._kernels.propagation._run_local` (with its callees), the
 rest in the text reader and writer (:mod:`eskf.io._fastio`), the call's preparation and finish
-(:mod:`eskf._fast_call`, :mod:`eskf._fast_prep`) and :func:`eskf._fast_call.propagate_call`, whose
+(:mod:`eskf._kernels.call`, :mod:`eskf._kernels.prep`) and :func:`eskf._kernels.call.propagate_call`, whose
 typing needs ``_run_local``'s. :func:`compile_in_parallel` splits that work in two when the cache
 holds neither ``propagate_call`` nor ``_run_local`` for the signatures the CLI uses:
 
@@ -43,10 +43,10 @@ TIMEOUT_S = 300.0
 PARENT_GROUP = (
     ("eskf.io._fastio", "parse_rows"),
     ("eskf.io._fastio", "format_fixed_rows"),
-    ("eskf._fast_call", "_prepare"),
-    ("eskf._fast_call", "finish_call"),
-    ("eskf._fast_call", "_pack"),
-    ("eskf._fast_call", "_unpack"),
+    ("eskf._kernels.call", "_prepare"),
+    ("eskf._kernels.call", "finish_call"),
+    ("eskf._kernels.call", "_pack"),
+    ("eskf._kernels.call", "_unpack"),
 )
 
 _CHILD_CODE = "import sys; sys.path.insert(0, sys.argv[1]); from eskf._warmup import _child_main; _child_main()"
@@ -63,14 +63,14 @@ def signatures() -> dict:
     R1 = nt.Array(f8, 1, "C", readonly=True)  # the state's read-only arrays (NominalState)
     I1 = nt.Array(i8, 1, "C")
     return {
-        ("eskf._fast", "_run_local"): (A1, A2, A2, A2, A1, A1, A1, A1, A1, A2, A1, A1, A1, A1, i8, b1, i8,
+        ("eskf._kernels.propagation", "_run_local"): (A1, A2, A2, A2, A1, A1, A1, A1, A1, A2, A1, A1, A1, A1, i8, b1, i8,
                                        A2, A2, A2, A2, A3),
-        ("eskf._fast_call", "propagate_call"): (A1, A2, A2, R1, R1, R1, R1, R1, A2, A1, I1, f8,
+        ("eskf._kernels.call", "propagate_call"): (A1, A2, A2, R1, R1, R1, R1, R1, A2, A1, I1, f8,
                                                  f8, f8, A1, A2, b1, A1, A2, A2, A2, A2, A3),
-        ("eskf._fast_call", "_prepare"): (A1, A2, A2, f8, f8, f8, i8, f8, b1, A1),
-        ("eskf._fast_call", "finish_call"): (A1, A2, A2, A2, A2, A1, A1, A1, A1, A2, b1),
-        ("eskf._fast_call", "_pack"): (R1, R1, R1, R1, R1, A1),
-        ("eskf._fast_call", "_unpack"): (A1, A1),
+        ("eskf._kernels.call", "_prepare"): (A1, A2, A2, f8, f8, f8, i8, f8, b1, A1),
+        ("eskf._kernels.call", "finish_call"): (A1, A2, A2, A2, A2, A1, A1, A1, A1, A2, b1),
+        ("eskf._kernels.call", "_pack"): (R1, R1, R1, R1, R1, A1),
+        ("eskf._kernels.call", "_unpack"): (A1, A1),
         # the text reader (a read-only byte buffer) and the fixed-point writer
         ("eskf.io._fastio", "parse_rows"): (nt.Array(nt.uint8, 1, "C", readonly=True), i8, i8, i8, i8, i8, I1, i8,
                                             I1, A2, I1, i8, i8),
@@ -124,7 +124,7 @@ def compile_in_parallel(prop) -> None:
         return
     try:
         sigs = signatures()
-        call, run_local = ("eskf._fast_call", "propagate_call"), ("eskf._fast", "_run_local")
+        call, run_local = ("eskf._kernels.call", "propagate_call"), ("eskf._kernels.propagation", "_run_local")
         if is_cached(_dispatcher(call), sigs[call]) or is_cached(_dispatcher(run_local), sigs[run_local]):
             return
     except Exception:  # numba's types differ: numba's own compile on first use
@@ -249,7 +249,7 @@ def _die_with_parent(ppid: int) -> None:
 
 def _compile_child_group() -> None:
     """Compile ``_run_local`` for the CLI's signature (into the numba cache)."""
-    key = ("eskf._fast", "_run_local")
+    key = ("eskf._kernels.propagation", "_run_local")
     _dispatcher(key).compile(signatures()[key])
 
 

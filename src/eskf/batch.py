@@ -5,7 +5,7 @@ sensitivity studies, a fleet of equally sampled logs) in compiled calls that rel
 the runs are spread over the cores (by default one ``prange`` call when it is safe, else Python
 threads over chunks of B; see ``mode``), and each run is exactly one
 :meth:`eskf.propagator.Propagator.propagate` call's computation. The
-compiled batch kernels (:mod:`eskf._fast_batch`) load on the first call only; ``import eskf``
+compiled batch kernels (:mod:`eskf._kernels.batch`) load on the first call only; ``import eskf``
 never imports numba.
 """
 
@@ -212,7 +212,7 @@ def _run_thread_chunks(kernel, n_thr: int, B: int, args) -> None:
 
 def _dispatch(mode: str, local: bool, n_thr: int, B: int, args) -> str:
     """Run the batch kernels as ``mode`` asks; returns the mode that ran (``"threads"``/``"prange"``)."""
-    from . import _fast_batch as kb
+    from ._kernels import batch as kb
 
     prange_kernel = kb.local_prange if local else kb.generic_prange
     range_kernel = kb.local_range if local else kb.generic_range

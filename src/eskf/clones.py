@@ -293,7 +293,7 @@ class CovarianceBuffer:
         """:meth:`add_clone` (``clone``), then :meth:`remove` ``(k)`` (``k`` not ``None``, a logical
         index ``>= 0``): the same entries, slots and table as those two, written by one compiled call
         ``window_call(array, new start, removed start, pose rows, *extra)``
-        (:func:`eskf._fast_filter.window_call`; ``extra``: what the caller moves in the same call).
+        (:func:`eskf._kernels.filter.window_call`; ``extra``: what the caller moves in the same call).
         Returns the new clone's start (-1: none).
         """
         s, s_old = self.window_slots(clone, k)

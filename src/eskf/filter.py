@@ -453,7 +453,7 @@ class Filter:
         self._cov = CovarianceBuffer(P, slots)
         self._col_cache: tuple[int, dict] = (-1, {})
         self._layout_cache: tuple | None = None  # (version, rows, rot, add) of the compiled update
-        self._fast_update = _DEFAULT  # eskf._fast_filter once looked up (None: the numpy update)
+        self._fast_update = _DEFAULT  # eskf._kernels.filter once looked up (None: the numpy update)
         self._frame = None  # frame_call's packed arguments for the propagator (False: not available)
         self._xs = (None, None)  # (state, its packed read-only (16,) array) when frame_call made the state
         # clones in window order: times (lists) and poses (rows of arrays; grown on demand)
@@ -1456,7 +1456,7 @@ class Filter:
 
     def _frame_compiled(self, ff, t_imu: float, s_new: int, s_old: int, k_old: int, K: int) -> bool:
         """The camera frame of :meth:`propagate_and_clone` as one compiled call with the sample plan
-        inside (:func:`eskf._fast_filter.frame_call`): the same entries, state, trim and counters as
+        inside (:func:`eskf._kernels.filter.frame_call`): the same entries, state, trim and counters as
         :meth:`_propagate` with the ``cycle`` step. ``False`` when it did not run (a propagator
         without the one-call path, a plan or preparation beyond its common case): nothing changed,
         the caller takes the general path (which handles the case or raises its error)."""
@@ -1499,7 +1499,7 @@ class Filter:
         return True
 
     def _frame_setup(self, ff, prop):
-        """``(propagator, fpar, ipar, out)`` of :func:`eskf._fast_filter.frame_call` (``ipar``: the
+        """``(propagator, fpar, ipar, out)`` of :func:`eskf._kernels.filter.frame_call` (``ipar``: the
         propagator's, the stencil and the clone's IMU rows), or ``False`` (the propagator has no
         one-call path: :meth:`_propagate` decides)."""
         if getattr(prop, "_propagate_inplace", None) is None or prop._fast_params() is False or not prop._call:
@@ -1618,7 +1618,7 @@ class Filter:
         -----
         ``P⁺ = P − W Wᵀ`` from the columns ``H`` touches, injection into the IMU state and all
         clones at once, Γ reset (:mod:`eskf.update`); with ``covariance_form="cholesky"`` all of
-        it in one compiled call (:func:`eskf._fast_filter.update_call`, no BLAS), the numpy path
+        it in one compiled call (:func:`eskf._kernels.filter.update_call`, no BLAS), the numpy path
         for ``"joseph"`` or a propagator with ``backend="reference"``. A non-finite residual or
         ``H`` raises :class:`~eskf.errors.MeasurementError`, an ``R`` or ``S`` that is not
         symmetric positive definite :class:`~eskf.errors.CovarianceError`, a non-finite
@@ -1754,7 +1754,7 @@ class Filter:
         return res
 
     def _compiled(self):
-        """:mod:`eskf._fast_filter`, or ``None`` (the propagator's ``backend="reference"``, numba
+        """:mod:`eskf._kernels.filter`, or ``None`` (the propagator's ``backend="reference"``, numba
         missing, or a VIO state beyond IMU + clones: variables, FEJ/OC, IMU intrinsics kept as
         constants): then the numpy code runs."""
         if self._vars or self._fej_on or self._intr_fixed is not None:
@@ -1764,14 +1764,14 @@ class Filter:
             ff = None
             if getattr(self.propagator, "backend", "auto") != "reference":
                 try:
-                    from . import _fast_filter as ff
+                    from ._kernels import filter as ff
                 except ImportError:  # numba missing or broken: the numpy update
                     ff = None
             self._fast_update = ff
         return ff
 
     def _compiled_update(self):
-        """:mod:`eskf._fast_filter` for the ``"cholesky"`` form, or ``None``: the numpy update
+        """:mod:`eskf._kernels.filter` for the ``"cholesky"`` form, or ``None``: the numpy update
         (``covariance_form="joseph"``, see also :meth:`_compiled`)."""
         return self._compiled() if self.covariance_form == "cholesky" else None
 
@@ -1795,7 +1795,7 @@ class Filter:
         return cache[1], cache[2], cache[3]
 
     def _update_compiled(self, ff, cols, Hc, R, r, thresh, name):
-        """One update by :func:`eskf._fast_filter.update_call` (in place); ``(status, nis, S, dx)``
+        """One update by :func:`eskf._kernels.filter.update_call` (in place); ``(status, nis, S, dx)``
         with ``dx`` in window order. Errors as the numpy path (the filter is then unchanged)."""
         rows, rot, add = self._layout()
         K = len(self._clone_t)

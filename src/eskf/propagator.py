@@ -119,20 +119,20 @@ GAP_POLICIES = _TIMESTAMP_GAP_POLICIES  # the owner: eskf.timestamps
 
 
 class KernelParams(NamedTuple):
-    """A propagator's static arguments of the compiled kernels (:mod:`eskf._fast`), by name.
+    """A propagator's static arguments of the compiled kernels (:mod:`eskf._kernels.propagation`), by name.
 
     Resolved once per propagator (:meth:`Propagator._fast_params`); read by the single-run
     dispatcher, the one-call path and :func:`eskf.batch.propagate_batch`.
     """
 
-    module: object  #: the kernel module, :mod:`eskf._fast`
+    module: object  #: the kernel module, :mod:`eskf._kernels.propagation`
     qc: np.ndarray  #: diag(Qc), (12,) [continuous-time noise densities squared]
     omega_G: np.ndarray  #: frame rotation rate (3,) [rad/s] (zero for a non-rotating frame)
     rotating: bool  #: the frame rotates (ECEF)
-    gravity_mode: int  #: 0 constant, else the model id of :func:`eskf._fast.frame_params`
+    gravity_mode: int  #: 0 constant, else the model id of :func:`eskf._kernels.propagation.frame_params`
     gravity_vector: np.ndarray  #: constant gravity (3,) [m/s²]
     gravity_params: np.ndarray  #: gravity model parameters (3,)
-    integrator_id: int  #: :data:`eskf._fast.INTEGRATOR_IDS` of the nominal integrator
+    integrator_id: int  #: :data:`eskf._kernels.propagation.INTEGRATOR_IDS` of the nominal integrator
     hold: bool  #: the sample model is the zero-order hold
     phi_order: int  #: 0 for ``phi="expm"``, N for ``"taylorN"``
 
@@ -221,7 +221,7 @@ class PropagationResult:
     max_dt: float
     health: CovarianceHealth | None
     history: PropagationHistory | None = None
-    # Qd (15, 15), or the compiled call's output buffer (1-D, eskf._fast_call.N_OUT) that holds
+    # Qd (15, 15), or the compiled call's output buffer (1-D, eskf._kernels.call.N_OUT) that holds
     # P_II(t0) and P_II(t_end), to form Qd from on first access (see Qd)
     _qd: np.ndarray | None = field(default=None, repr=False, compare=False)
 
@@ -230,7 +230,7 @@ class PropagationResult:
         """Accumulated discrete noise ``P_II(t_end) − Φ P_II(t0) Φᵀ`` (15, 15), symmetrised."""
         qd = self._qd
         if qd is not None and qd.ndim == 1:
-            from ._fast_call import O_P0, O_P1
+            from ._kernels.call import O_P0, O_P1
 
             P0 = qd[O_P0:O_P1].reshape(IMU_DIM, IMU_DIM)
             P1 = qd[O_P1:O_P1 + IMU_DIM * IMU_DIM].reshape(IMU_DIM, IMU_DIM)
@@ -408,14 +408,14 @@ class Propagator:
         Relative tolerance of the final PSD check.
     backend : {"auto", "numba", "reference"}, default "auto"
         ``"reference"``: the pure-numpy loop (``expm`` + Van Loan per interval). ``"numba"``: the
-        compiled kernel of :mod:`eskf._fast` (same results to ~1e-12 relative; raises if numba is
+        compiled kernel of :mod:`eskf._kernels.propagation` (same results to ~1e-12 relative; raises if numba is
         missing or the options are not supported by the kernel). ``"auto"``: the kernel when numba
         is importable and the options are supported (integrators euler/midpoint/trapezoid/rk4,
         ``discretization="van_loan"`` with any ``phi``, constant or WGS-84 gravity, diagonal
         ``Qc``), else the reference. With the closed-form kernel's options (non-rotating frame,
         constant gravity, ``phi="expm"``, isotropic gyro densities: the defaults) a whole call —
         validation, nodes, kernel, clone cross-covariances, ``Φ``/``Qd`` and a Cholesky health
-        check — is one compiled call (:mod:`eskf._fast_call`); the eigenvalues are computed (numpy)
+        check — is one compiled call (:mod:`eskf._kernels.call`); the eigenvalues are computed (numpy)
         only when the Cholesky factorisation fails. numba is imported on the first propagation, not by
         ``import eskf``; its compiled code is cached on disk (``NUMBA_CACHE_DIR``).
     """
@@ -464,7 +464,7 @@ class Propagator:
         self._fast = None  # resolved lazily (numba is imported on first use only)
         self._prep = None
         self._model_id = None
-        self._call = False  # True: propagate runs as one compiled call (eskf._fast_call)
+        self._call = False  # True: propagate runs as one compiled call (eskf._kernels.call)
         self._call_mod = None
 
     @property
@@ -712,7 +712,7 @@ class Propagator:
                        Qd_acc)
 
     def _call_inputs(self, state, t, omega_m, accel_m, t_end, extrapolation_limit):
-        """Inputs of :mod:`eskf._fast_call`: ``(t, w, a, t0, t_end, lim)`` (arrays C-contiguous, writable)."""
+        """Inputs of :mod:`eskf._kernels.call`: ``(t, w, a, t0, t_end, lim)`` (arrays C-contiguous, writable)."""
         t, w, a = imu_arrays(t, omega_m, accel_m)
         t, w, a = _c(t), _c(w), _c(a)
         n = t.shape[0]
@@ -732,7 +732,7 @@ class Propagator:
         raise AssertionError(f"compiled preparation disagrees with the reference (status {status})")
 
     def _propagate_call(self, state, P, t, omega_m, accel_m, t_end, return_history, extrapolation_limit, P_out):
-        """:meth:`propagate` in one compiled call (:func:`eskf._fast_call.propagate_call`)."""
+        """:meth:`propagate` in one compiled call (:func:`eskf._kernels.call.propagate_call`)."""
         t, w, a, t0, te, lim = self._call_inputs(state, t, omega_m, accel_m, t_end, extrapolation_limit)
         mod = self._call_mod
         out = np.empty(mod.N_OUT)  # the call fills it (header zeroed first)
@@ -791,7 +791,7 @@ class Propagator:
         call, no result object. ``t, w, a`` C-contiguous float64 (rows of the owner's buffer),
         ``P`` C-contiguous. ``cycle = (call, args)``: that compiled call instead,
         ``call(P, *args, t, w, a, q, bg, v, ba, p, fpar, ipar, t0, t_end, lim, out)``
-        (:func:`eskf._fast_filter.cycle_call`: the propagation and the owner's window step).
+        (:func:`eskf._kernels.filter.cycle_call`: the propagation and the owner's window step).
         Returns ``(new_state, n_gaps)`` (``result``: the :class:`PropagationResult` :meth:`propagate`
         returns), or ``None`` when the one-call path is not active (then nothing happened: call
         :meth:`propagate`). Errors, gap reports and the health check of the IMU block as
@@ -883,7 +883,8 @@ class Propagator:
             self._fast = False
             if self.backend != "reference":
                 try:
-                    from . import _fast, _fast_prep
+                    from ._kernels import prep as _fast_prep
+                    from ._kernels import propagation as _fast
                 except ImportError as exc:  # numba missing or broken
                     if self.backend == "numba":
                         raise RuntimeError(f"backend='numba' needs numba: {exc}") from exc
@@ -908,8 +909,8 @@ class Propagator:
         return self._fast
 
     def _setup_call(self, kp: KernelParams):
-        """Packed parameters of :mod:`eskf._fast_call` (one compiled call per propagation)."""
-        from . import _fast_call
+        """Packed parameters of :mod:`eskf._kernels.call` (one compiled call per propagation)."""
+        from ._kernels import call as _fast_call
 
         local = not kp.rotating and kp.gravity_mode == 0
         fpar = np.zeros(_fast_call.N_FPAR)

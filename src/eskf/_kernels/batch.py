@@ -3,13 +3,13 @@
 Imported lazily by :mod:`eskf.batch` on the first batched propagation, so neither ``import eskf``
 nor the CLI's first run compiles anything here. Each run is exactly what one
 :meth:`eskf.propagator.Propagator.propagate` call computes on the compiled path: the compiled
-preparation (:func:`eskf._fast_prep.prepare_nodes`), then the closed-form local kernel
-(:func:`eskf._fast._run_local`) or the generic series (:func:`eskf._fast._run_generic`), the same
+preparation (:func:`eskf._kernels.prep.prepare_nodes`), then the closed-form local kernel
+(:func:`eskf._kernels.propagation._run_local`) or the generic series (:func:`eskf._kernels.propagation._run_generic`), the same
 functions with the same argument types, so the results agree with the per-run calls to rounding
 (measured: ~1e-16 relative, the same functions compiled in another unit).
 
-Names used from the single-run modules (the only coupling): ``eskf._fast._run_local``,
-``eskf._fast._run_generic``; ``eskf._fast_prep.prepare_nodes``, ``eskf._fast_prep.OK``.
+Names used from the single-run modules (the only coupling): ``eskf._kernels.propagation._run_local``,
+``eskf._kernels.propagation._run_generic``; ``eskf._kernels.prep.prepare_nodes``, ``eskf._kernels.prep.OK``.
 
 Two drivers per kernel:
 
@@ -30,10 +30,10 @@ Packed arguments:
 ``P (Bp, 15, 15)``
     Initial covariances, ``Bp`` = 1 (shared) or B; ``Po (B, 15, 15)`` the results.
 ``st (B, 4) int64``
-    Per run: ``[status (eskf._fast_prep codes, 0 = OK), index of the offending sample, number of
+    Per run: ``[status (eskf._kernels.prep codes, 0 = OK), index of the offending sample, number of
     gaps, Cholesky of the final P succeeded (1/0)]``.
 ``fpar (13,)``
-    ``[qc (12), gap threshold]``; ``gvec``, ``wG``, ``gpar`` (3,) as :func:`eskf._fast.frame_params`.
+    ``[qc (12), gap threshold]``; ``gvec``, ``wG``, ``gpar`` (3,) as :func:`eskf._kernels.propagation.frame_params`.
 """
 
 from __future__ import annotations
@@ -41,9 +41,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._fast import _run_generic, _run_local
-from ._fast_call import _cholesky_ok
-from ._fast_prep import OK, prepare_nodes
+from .call import _cholesky_ok
+from .prep import OK, prepare_nodes
+from .propagation import _run_generic, _run_local
 
 __all__ = ["local_range", "local_prange", "generic_range", "generic_prange"]
 
@@ -160,7 +160,7 @@ def generic_prange(t, W, A, X, P, fpar, wG, gvec, gpar, t0, t_end, lim, model, m
 
 
 def _cache_follows_callees() -> None:
-    """Make the on-disk cache of this module's kernels depend on ``eskf._fast``, ``_fast_prep`` and
+    """Make the on-disk cache of this module's kernels depend on ``eskf._kernels.propagation``, ``_fast_prep`` and
     ``_fast_call`` (its Cholesky check).
 
     numba keys a cached function by its own source file only, and these kernels compile the
@@ -171,7 +171,9 @@ def _cache_follows_callees() -> None:
     import hashlib
     from pathlib import Path
 
-    from . import _fast, _fast_call, _fast_prep
+    from . import call as _fast_call
+    from . import prep as _fast_prep
+    from . import propagation as _fast
 
     stamp = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in (_fast, _fast_prep, _fast_call))
     for obj in (local_range, local_prange, generic_range, generic_prange):

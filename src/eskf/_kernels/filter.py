@@ -37,15 +37,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._fast import _run_local
-from ._fast_call import O_X, _cholesky_ok, _pack, _prepare, _unpack, _write_P, finish_call
+from .call import O_X, _cholesky_ok, _pack, _prepare, _unpack, _write_P, finish_call
+from .propagation import _run_local
 
 __all__ = ["update_call", "window_call", "cycle_call", "frame_call", "FRAME_FALLBACK", "OK", "BAD_INPUT", "NOT_PD", "GATED", "NONFINITE", "N_INFO"]
 
 OK, BAD_INPUT, NOT_PD, GATED, NONFINITE = 0, 1, 2, 3, 4
 N_INFO = 2  # info = [status, nis]
 _R_ASYMMETRY = 1e-8  # as eskf.update._R_ASYMMETRY (relative to max |R|)
-_FM = {"contract", "reassoc", "nsz", "arcp"}  # as eskf._fast: no nnan/ninf, finiteness tests stay
+_FM = {"contract", "reassoc", "nsz", "arcp"}  # as eskf._kernels.propagation: no nnan/ninf, finiteness tests stay
 
 
 @njit(cache=True)
@@ -469,13 +469,13 @@ def window_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, q, p):
 @njit(cache=True, fastmath=_FM, nogil=True)
 def cycle_call(A, s_new, s_old, pose_rows, cq, cp, k_old, K, t, w, a, q0, bg0, v0, ba0, p0, fpar, ipar, t0,
                t_end, lim, out):
-    """A camera frame in one call: :func:`eskf._fast_call.propagate_call` in place (``P_out = P =
+    """A camera frame in one call: :func:`eskf._kernels.call.propagate_call` in place (``P_out = P =
     A``, no history), then, when it succeeded, :func:`window_call` with the propagated pose as the
     new clone. Returns whether the propagation's status is OK (else nothing was written: the caller
     raises the propagator's error from ``out``).
 
     The propagation is ``propagate_call``'s body with the same callees and argument types, so the
-    compiled kernels (``eskf._fast._run_local``, ``eskf._fast_prep.prepare_nodes``) come from their
+    compiled kernels (``eskf._kernels.propagation._run_local``, ``eskf._kernels.prep.prepare_nodes``) come from their
     own caches: only this function's body compiles here.
     """
     tau, U0, Um, U1, ok = _prepare(t, w, a, t0, t_end, lim, ipar[0], fpar[3], ipar[4] != 0, out)
@@ -595,15 +595,17 @@ def _callee_stamp() -> tuple:
     import hashlib
     from pathlib import Path
 
-    from . import _fast, _fast_call, _fast_prep
+    from . import call as _fast_call
+    from . import prep as _fast_prep
+    from . import propagation as _fast
 
     return tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in (_fast, _fast_prep, _fast_call))
 
 
 def _cache_follows_callees() -> None:
-    """As :func:`eskf._fast_call._cache_follows_callees`: this module's on-disk cache depends on
-    the sources of the kernels it compiles in (``cycle_call`` inlines ``eskf._fast_call``'s
-    helpers and links ``eskf._fast``'s kernel), so an edit there recompiles it instead of loading a
+    """As :func:`eskf._kernels.call._cache_follows_callees`: this module's on-disk cache depends on
+    the sources of the kernels it compiles in (``cycle_call`` inlines ``eskf._kernels.call``'s
+    helpers and links ``eskf._kernels.propagation``'s kernel), so an edit there recompiles it instead of loading a
     stale kernel. numba cache internals (0.60-0.68); where they differ nothing is changed."""
     stamp = _callee_stamp()
     for obj in list(globals().values()):

@@ -3,14 +3,14 @@
 :meth:`eskf.propagator.Propagator.propagate` spends most of a short (VIO, ~10 samples) call in
 Python and numba argument handling, not in the kernel (~0.4 µs per sample). :func:`propagate_call`
 does the whole compiled part of a call in one dispatch (returning one array): validation and nodes
-(:func:`eskf._fast_prep.prepare_nodes`), the closed-form local kernel
-(:func:`eskf._fast._run_local`), ``Φ_acc``, the IMU block before and after (``Qd_acc`` is formed
+(:func:`eskf._kernels.prep.prepare_nodes`), the closed-form local kernel
+(:func:`eskf._kernels.propagation._run_local`), ``Φ_acc``, the IMU block before and after (``Qd_acc`` is formed
 from them only when a caller reads it), the IMU–clone cross-covariance written into ``P_out`` and a Cholesky factorisation of the final IMU block (the health check; the numpy
 eigenvalue check runs only when it fails). :func:`predict_call` is the same for
 :meth:`~eskf.propagator.Propagator.predict_pose` (nominal state only).
 
 The callees are called with exactly the argument types the Python dispatcher
-(:func:`eskf._fast.run_kernel`) gives them, so each has one compiled specialisation (compiled or
+(:func:`eskf._kernels.propagation.run_kernel`) gives them, so each has one compiled specialisation (compiled or
 loaded from the cache once, shared by both entry points).
 
 Packed arguments (built by the propagator):
@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._fast import _FM, _rk4_local, _run_local, _step
-from ._fast_prep import OK, prepare_nodes
+from .prep import OK, prepare_nodes
+from .propagation import _FM, _rk4_local, _run_local, _step
 
 __all__ = ["propagate_call", "predict_call", "GAP_ERROR", "N_FPAR", "N_OUT", "O_X", "O_PHI", "O_P0", "O_P1"]
 
@@ -280,13 +280,14 @@ def _callee_stamp() -> tuple:
     import hashlib
     from pathlib import Path
 
-    from . import _fast, _fast_prep
+    from . import prep as _fast_prep
+    from . import propagation as _fast
 
     return tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in (_fast, _fast_prep))
 
 
 def _cache_follows_callees() -> None:
-    """Make the on-disk cache of this module's functions depend on eskf._fast and eskf._fast_prep.
+    """Make the on-disk cache of this module's functions depend on eskf._kernels.propagation and eskf._kernels.prep.
 
     numba keys a cached function by the stamp of its own source file only, and these functions
     compile the kernels of those two modules into theirs: after an edit there (a ``git pull`` in

@@ -71,7 +71,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .earth import ConstantGravity, Wgs84Gravitation
+from ..earth import ConstantGravity, Wgs84Gravitation
 
 __all__ = ["supported", "frame_params", "run_kernel", "predict_kernel", "INTEGRATOR_IDS"]
 
