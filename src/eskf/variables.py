@@ -38,6 +38,7 @@ import numpy as np
 from .errors import ArgumentError, NonFiniteError
 from .imu_intrinsics import INTRINSICS_BLOCKS, INTRINSICS_DIM, ImuIntrinsics
 from .quaternion import quat_exp, quat_inverse, quat_log, quat_multiply, quat_normalize, quat_to_rot
+from .state import _vec as _vector  # the one checked-vector constructor of the value types
 
 __all__ = [
     "Variable",
@@ -51,19 +52,6 @@ __all__ = [
 
 CAMERA_MODELS = ("radtan", "equidistant")
 _NO_BLOCKS: Mapping[str, slice] = MappingProxyType({})
-
-
-def _vector(x, n: int, name: str) -> np.ndarray:
-    try:
-        a = np.array(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ArgumentError(f"{name} must be {n} numbers, got {x!r}") from None
-    if a.shape != (n,):
-        raise ArgumentError(f"{name} must have {n} elements, got shape {np.shape(x)}")
-    if not np.all(np.isfinite(a)):
-        raise NonFiniteError(f"{name} must be finite, got {a}")
-    a.setflags(write=False)
-    return a
 
 
 def _unit_quat(q, name: str) -> np.ndarray:
